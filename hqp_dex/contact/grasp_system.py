@@ -1,0 +1,283 @@
+"""The stacked differential kinematics of a whole arm/hand system (eq. 14).
+
+A :class:`GraspSystem` is a robot with ``N`` extended fingers in contact with one object. For a
+:class:`GraspState` ``(q, eta, delta_l)`` it evaluates
+
+    J(q) q_dot + J_eta(eta, q, delta_l) eta_dot = G^T(eta, delta_l) v~_o           (eq. 14)
+
+with ``J`` the stacked finger Jacobians of eq. (3), ``J_eta = diag(J_eta_1, ..., J_eta_N)``,
+``G = diag(G_1, ..., G_N)`` and ``v~_o = (v_o, ..., v_o)``; equivalently
+``G^T v~_o = W^T v_o`` with ``W = [G_1 ... G_N]`` (shape ``(t, N t)``), the form used by the
+grasp analysis. ``J~ = [J  J_eta]`` is the Jacobian of eq. (15) over ``q~ = (q, eta)``.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hqp_dex._validation import as_array
+from hqp_dex.contact.extended_finger import ExtendedFinger
+from hqp_dex.exceptions import ConvergenceError, ModelError
+from hqp_dex.robots.robot import RobotModel
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["GraspKinematics", "GraspState", "GraspSystem"]
+
+
+@dataclass
+class GraspState:
+    """Configuration of a grasp: active joints, contact variables and pad compressions.
+
+    Attributes:
+        q: Active joints, ``(nq,)`` [rad].
+        eta: All contact variables ``(xi_i, theta_i)`` of every finger, ``(N, dim_eta)``; the
+            constant ones (by contact type) are kept here too.
+        delta_l: Pad compressions, ``(N,)`` [m].
+    """
+
+    q: FloatArray
+    eta: FloatArray
+    delta_l: FloatArray
+
+    def copy(self) -> GraspState:
+        return GraspState(self.q.copy(), self.eta.copy(), self.delta_l.copy())
+
+
+@dataclass
+class GraspKinematics:
+    """Kinematic matrices of eq. (14) at one state (buffers owned by the system).
+
+    Attributes:
+        J: Stacked finger Jacobians (eq. 3), ``(N t, nq)``.
+        J_eta: Block-diagonal passive-joint Jacobian, ``(N t, n_eta)``.
+        J_delta_l: Block-diagonal pad Jacobian, ``(N t, N)``.
+        G: Block-diagonal grasp matrix ``diag(G_i)``, ``(N t, N t)``.
+        W: ``[G_1 ... G_N]``, ``(t, N t)``: ``G^T v~_o = W^T v_o``.
+        J_tilde: ``[J  J_eta]``, ``(N t, nq + n_eta)``.
+        p_o: Object positions implied by each finger, ``(N, d)`` [m].
+        R_o: Object orientations implied by each finger, ``(N, d, d)``.
+        contact_points: Contact points in the base frame, ``(N, d)`` [m].
+        normals: Outward contact normals in the base frame, ``(N, d)``.
+    """
+
+    J: FloatArray
+    J_eta: FloatArray
+    J_delta_l: FloatArray
+    G: FloatArray
+    W: FloatArray
+    J_tilde: FloatArray
+    p_o: FloatArray
+    R_o: FloatArray
+    contact_points: FloatArray
+    normals: FloatArray
+
+    def copy(self) -> GraspKinematics:
+        return GraspKinematics(*(np.array(getattr(self, f)) for f in self.__dataclass_fields__))
+
+
+class GraspSystem:
+    """A robot whose fingers are in contact with one object, as extended fingers (eq. 14).
+
+    Args:
+        robot: The robot model.
+        fingers: The extended fingers, in order; each names a finger frame of ``robot``.
+
+    Raises:
+        InvalidFrameError: a finger frame that the robot does not have.
+        ModelError: fingers of another space than the robot's, or duplicated fingers.
+    """
+
+    def __init__(self, robot: RobotModel, fingers: Sequence[ExtendedFinger]) -> None:
+        self.robot = robot
+        self.fingers = tuple(fingers)
+        self.space = robot.space
+        names = [f.name for f in self.fingers]
+        if len(set(names)) != len(names):
+            raise ModelError(f"grasp system: duplicated finger names {names}")
+        for f in self.fingers:
+            robot.frame_id(f.frame)
+            if f.space is not robot.space:
+                raise ModelError(
+                    f"finger {f.name!r} is {f.space.name} but robot {robot.name!r} is "
+                    f"{robot.space.name}"
+                )
+        self.N = len(self.fingers)
+        self.nq = robot.nq
+        t = self.space.dim_twist
+        self.dim_twist = t
+        offsets = np.cumsum([0] + [f.n_eta for f in self.fingers])
+        self.eta_slices = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(offsets))
+        self.n_eta = int(offsets[-1])
+        self.n_dof = self.nq + self.n_eta
+        d = self.space.dim_p
+        N = self.N
+        self._kin = GraspKinematics(
+            J=np.zeros((N * t, self.nq)),
+            J_eta=np.zeros((N * t, self.n_eta)),
+            J_delta_l=np.zeros((N * t, N)),
+            G=np.zeros((N * t, N * t)),
+            W=np.zeros((t, N * t)),
+            J_tilde=np.zeros((N * t, self.nq + self.n_eta)),
+            p_o=np.zeros((N, d)),
+            R_o=np.zeros((N, d, d)),
+            contact_points=np.zeros((N, d)),
+            normals=np.zeros((N, d)),
+        )
+
+    # ------------------------------------------------------------------ state helpers
+
+    def passive(self, state: GraspState) -> FloatArray:
+        """The passive joints ``eta = (eta_1, ..., eta_N)`` (varying variables), ``(n_eta,)``."""
+        return np.concatenate([state.eta[i, f.varying] for i, f in enumerate(self.fingers)])
+
+    def set_passive(self, state: GraspState, eta: ArrayLike) -> None:
+        """Write the passive joints ``eta`` ``(n_eta,)`` into ``state.eta`` (in place)."""
+        e = as_array("eta", eta, (self.n_eta,))
+        for i, f in enumerate(self.fingers):
+            state.eta[i, f.varying] = e[self.eta_slices[i]]
+
+    def check_state(self, state: GraspState) -> None:
+        """Validate shapes, finiteness and chart domains of a state (typed errors)."""
+        as_array("q", state.q, (self.nq,))
+        as_array("eta", state.eta, (self.N, self.space.dim_eta))
+        as_array("delta_l", state.delta_l, (self.N,))
+        for i, f in enumerate(self.fingers):
+            f.surface.check_domain(state.eta[i, : self.space.dim_xi])
+
+    # ------------------------------------------------------------------ kinematics
+
+    def evaluate(self, state: GraspState) -> GraspKinematics:
+        """Matrices of eq. (14) at ``state``.
+
+        The returned object's arrays are buffers owned by the system, overwritten by the next
+        call (use :meth:`GraspKinematics.copy` to keep them).
+        """
+        self.robot.update(state.q)
+        k = self._kin
+        t = self.dim_twist
+        for i, f in enumerate(self.fingers):
+            rows = slice(i * t, (i + 1) * t)
+            p_f, R_f = self.robot.frame_pose(f.frame)
+            k.J[rows] = self.robot.frame_jacobian(f.frame)
+            buf = f.buffer
+            buf.inputs[0][:] = p_f
+            buf.inputs[1][:] = R_f
+            buf.inputs[2][:] = state.eta[i]
+            buf.inputs[3][:] = state.delta_l[i]
+            buf.eval()
+            p_o, R_o, G, J_eta, _, J_dl, o_c, n = buf.outputs
+            k.p_o[i] = p_o
+            k.R_o[i] = R_o
+            k.G[rows, rows] = G
+            k.W[:, rows] = G
+            k.J_eta[rows, self.eta_slices[i]] = J_eta.reshape(t, f.n_eta)
+            k.J_delta_l[rows, i] = J_dl
+            k.contact_points[i] = o_c
+            k.normals[i] = n
+        k.J_tilde[:, : self.nq] = k.J
+        k.J_tilde[:, self.nq :] = k.J_eta
+        return k
+
+    # ------------------------------------------------------------------ placing a grasp
+
+    def solve_grasp(
+        self,
+        p_o: ArrayLike,
+        R_o: ArrayLike,
+        xi: ArrayLike,
+        delta_l: ArrayLike,
+        q0: ArrayLike,
+        *,
+        q_ref: ArrayLike | None = None,
+        tol: float = 1e-12,
+        max_iter: int = 2000,
+        posture_gain: float = 0.5,
+    ) -> GraspState:
+        """A consistent grasp: joints ``q`` such that every finger touches the object at ``xi_i``
+        with compression ``delta_l_i`` when the object is at ``(p_o, R_o)``.
+
+        Solves ``o_{f_i}(q) = o_o + R_o (c^o(xi_i) + (l_i - delta_l_i) n^o(xi_i))`` for all ``i``
+        (``N d`` equations in ``nq`` unknowns) by damped Gauss-Newton from ``q0``, moving the
+        redundant joints towards ``q_ref`` (default ``q0``) in the null space until the
+        solution is locally the closest to ``q_ref``; then the contact
+        angles ``theta_i`` follow from the orientations, so that the direct kinematics of every
+        extended finger returns ``(p_o, R_o)``.
+
+        Args:
+            p_o, R_o: Object pose ``(d,)`` [m], ``(d, d)``.
+            xi: Contact points in chart coordinates, ``(N, dim_xi)``.
+            delta_l: Pad compressions, ``(N,)`` [m].
+            q0: Initial guess, ``(nq,)`` [rad].
+            q_ref: Preferred posture for the redundant joints, ``(nq,)`` [rad].
+            tol: Position tolerance [m].
+            max_iter: Iteration limit.
+            posture_gain: Null-space step towards ``q_ref`` per iteration (0 disables it).
+
+        Raises:
+            ConvergenceError: the fingers cannot reach the contact points (the error's
+                ``data`` holds the last ``q`` and the residuals).
+        """
+        sp = self.space
+        d = sp.dim_p
+        po = as_array("p_o", p_o, (d,))
+        Ro = as_array("R_o", R_o, (d, d))
+        xis = as_array("xi", xi, (self.N, sp.dim_xi))
+        dls = as_array("delta_l", delta_l, (self.N,))
+        q = as_array("q0", q0, (self.nq,)).copy()
+        qr = q.copy() if q_ref is None else as_array("q_ref", q_ref, (self.nq,))
+        targets = np.array(
+            [
+                f.finger_frame_position(po, Ro, xis[i], float(dls[i]))
+                for i, f in enumerate(self.fingers)
+            ]
+        )
+        rows = np.concatenate([np.arange(d) + i * sp.dim_twist for i in range(self.N)])
+        frames = [f.frame for f in self.fingers]
+        err = np.inf
+        for _ in range(max_iter):
+            self.robot.update(q)
+            e = np.concatenate(
+                [targets[i] - self.robot.frame_pose(fr)[0] for i, fr in enumerate(frames)]
+            )
+            err = float(np.max(np.abs(e)))
+            Jp = self.robot.jacobian(frames)[rows]
+            lam2 = min(1e-2, err) ** 2
+            JJt = Jp @ Jp.T + lam2 * np.eye(Jp.shape[0])
+            dq = Jp.T @ np.linalg.solve(JJt, e)
+            # posture in the null space: converge to the nearest solution to q_ref
+            z = posture_gain * (qr - q)
+            dz = z - Jp.T @ np.linalg.solve(JJt, Jp @ z)
+            if err <= tol and float(np.max(np.abs(dz))) <= 1e-10:
+                break
+            dq += dz
+            step = float(np.max(np.abs(dq)))
+            if step > 0.3:
+                dq *= 0.3 / step
+            q += dq
+        else:
+            if err > tol:
+                raise ConvergenceError(
+                    "grasp placement (inverse kinematics)",
+                    max_iter,
+                    err,
+                    {"q": q, "targets": targets},
+                )
+        self.robot.update(q)
+        eta = np.zeros((self.N, sp.dim_eta))
+        for i, f in enumerate(self.fingers):
+            R_f = self.robot.frame_pose(f.frame)[1]
+            eta[i, : sp.dim_xi] = xis[i]
+            eta[i, sp.dim_xi :] = f.contact_angles(R_f, Ro, xis[i])
+        return GraspState(q=q, eta=eta, delta_l=dls.copy())
+
+    def __repr__(self) -> str:
+        return (
+            f"GraspSystem(robot={self.robot.name!r}, fingers={[f.name for f in self.fingers]}, "
+            f"nq={self.nq}, n_eta={self.n_eta})"
+        )
