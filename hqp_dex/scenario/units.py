@@ -60,7 +60,7 @@ def parse_quantity(value: Any, dimension: str) -> float | np.ndarray:
     if not isinstance(value, str):
         if dimension != "dimensionless":
             raise UnitError(
-                f"expected a {dimension} with a unit ({_units_text(units)}), e.g. "
+                f"expected {_article(dimension)} with a unit ({_units_text(units)}), e.g. "
                 f'"1.0 {next(iter(units))}", but got the bare value {value!r}'
             )
         return _to_numbers(value)
@@ -72,7 +72,8 @@ def parse_quantity(value: Any, dimension: str) -> float | np.ndarray:
         other = [d for d, us in DIMENSIONS.items() if unit in us and d != dimension]
         hint = f" (that is a unit of {other[0]})" if other and unit else ""
         raise UnitError(
-            f"expected a {dimension} in {_units_text(units)} but got the unit {unit!r}{hint}"
+            f"expected {_article(dimension)} in {_units_text(units)} but got the unit "
+            f"{unit!r}{hint}"
         )
     try:
         number = json.loads(number_text.replace("inf", "Infinity"))
@@ -97,3 +98,8 @@ def _to_numbers(value: Any) -> Any:
 def _units_text(units: dict[str, float]) -> str:
     names = [u for u in units if u]
     return ", ".join(names) if names else "no unit"
+
+
+def _article(dimension: str) -> str:
+    name = dimension.replace("_", " ")
+    return f"an {name}" if name[0] in "aeiou" else f"a {name}"

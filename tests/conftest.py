@@ -1,0 +1,70 @@
+"""Shared fixtures: seeded randomness, the surfaces of every kind, the built scenarios."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hqp_dex.surfaces import Ellipse, Ellipsoid, FourierStarCurve, Sphere, Superquadric, Surface
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def make_surfaces() -> dict[str, Surface]:
+    """One instance of every surface type (built once per test session)."""
+    return {
+        "star": FourierStarCurve(0.4, [0.0, 0.03, 0.02, 0.0, 0.006], [0.025, 0.0, 0.0, 0.01, 0.0]),
+        "star_nonconvex": FourierStarCurve(0.3, [0.0, 0.0, 0.09], [0.0, 0.05, 0.0]),
+        "ellipse": Ellipse(0.3, 0.15),
+        "sphere": Sphere(0.12),
+        "ellipsoid": Ellipsoid(0.15, 0.1, 0.07),
+        "superquadric": Superquadric(0.12, 0.09, 0.07, 0.5, 0.3),
+        "superquadric_round": Superquadric(0.15, 0.1, 0.07, 1.0, 1.0),
+    }
+
+
+_SURFACES = make_surfaces()
+
+
+@pytest.fixture(scope="session")
+def surfaces() -> dict[str, Surface]:
+    return _SURFACES
+
+
+def random_xi(surface: Surface, rng: np.random.Generator) -> np.ndarray:
+    """A random point of the chart domain, away from the singular points."""
+    if surface.dim_xi == 1:
+        return rng.uniform(-math.pi, math.pi, 1)
+    return np.array([rng.uniform(-math.pi, math.pi), rng.uniform(-1.3, 1.3)])
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20110301)
+
+
+@pytest.fixture(scope="session")
+def exchange():  # type: ignore[no-untyped-def]
+    from problems import load_scenario
+
+    return load_scenario("exchange")
+
+
+@pytest.fixture
+def repo_tmp(request: pytest.FixtureRequest) -> Iterator[Path]:
+    """A scratch directory inside the repository (git-ignored), removed afterwards."""
+    d = (
+        REPO
+        / ".pytest_tmp"
+        / request.node.name.replace("/", "_").replace("[", "_").replace("]", "")
+    )
+    if d.exists():
+        shutil.rmtree(d)
+    d.mkdir(parents=True)
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
