@@ -16,6 +16,15 @@ from hqp_dex.spaces import PLANAR, SPATIAL, rotation_matrix, rotation_vector, sk
 from hqp_dex.surfaces import FourierStarCurve, Superquadric
 
 CONTACTS = [c.value for c in ContactType]
+ALL_SURFACES = [
+    "star",
+    "star_nonconvex",
+    "ellipse",
+    "sphere",
+    "ellipsoid",
+    "superquadric",
+    "superquadric_round",
+]
 
 
 @pytest.fixture(scope="module")
@@ -70,14 +79,15 @@ def test_eq12_holds_along_smooth_motions(exchange, spatial_robot, rng, which, co
         assert rel_err(lhs, k0.G.T @ v_o) <= REL_TOL
 
 
-@pytest.mark.parametrize("which", ["planar", "spatial"])
+@pytest.mark.parametrize("name", ALL_SURFACES)
 def test_every_contact_variable_column_matches_finite_differences(
-    exchange, spatial_robot, rng, which
+    exchange, spatial_robot, surfaces, rng, name
 ):
     """Column j of J_eta_full is the velocity of the extended finger's end (the finger frame)
     relative to the object, for a unit rate of contact variable j: with the finger locked,
-    J_eta_full e_j = G^T v_o(e_j)."""
-    robot, frame, surface = _cases(exchange, spatial_robot)[which]
+    J_eta_full e_j = G^T v_o(e_j). On every surface, in both spaces."""
+    surface = surfaces[name]
+    robot, frame = (exchange.robot, "f3") if surface.space is PLANAR else (spatial_robot, "tip")
     finger = ExtendedFinger(frame, surface, "hard_frictionless", SoftPad())
     sp = robot.space
     robot.update(robot.random_configuration(rng, margin=0.3))
