@@ -197,3 +197,27 @@ def _fmt_shape(shape: Sequence[int | None]) -> str:
     if len(shape) == 1:
         inner += ","
     return f"({inner})"
+
+
+# --- hierarchical QP ---
+
+
+class BoundsOrderError(HqpDexError, ValueError):
+    """The bounds of an inequality row are empty or meaningless: ``lower > upper``,
+    ``lower = +inf`` or ``upper = -inf``.
+
+    Such a row cannot be satisfied by any slack (``lower <= C x - w <= upper`` has no solution
+    in ``w``), so it is misuse rather than a conflict between tasks.
+
+    Attributes:
+        name: Name of the level (or argument) holding the rows.
+        indices: Indices of the first offending rows (at most ten).
+    """
+
+    def __init__(self, name: str, indices: Sequence[int]) -> None:
+        self.name = name
+        self.indices = tuple(int(i) for i in indices)
+        super().__init__(
+            f"{name}: inequality rows {list(self.indices)} have lower > upper, lower = +inf "
+            "or upper = -inf; expected lower <= upper with lower < +inf and upper > -inf"
+        )
