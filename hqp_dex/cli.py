@@ -1,8 +1,11 @@
-"""Command-line interface: ``hqp-dex describe <scenario>``.
+"""Command-line interface: ``hqp-dex describe <scenario>`` and ``hqp-dex run <scenario>``.
 
 ``describe`` builds the scenario and prints its model: the joints with their limits, the
 fingers with their contact types and passive joints, the soft pads, the grasp configuration,
 the degree-of-freedom counts of section 2.3 and the grasp classification.
+
+``run`` simulates the scenario in closed loop (plant and two-stage controller, with a progress
+bar) and writes ``run.npz``, ``summary.json`` and the figures to the output directory.
 """
 
 from __future__ import annotations
@@ -11,12 +14,13 @@ import argparse
 import math
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
-from hqp_dex.exceptions import HqpDexError
+from hqp_dex.exceptions import HqpDexError, UnknownNameError
 
-__all__ = ["describe", "main"]
+__all__ = ["describe", "main", "run"]
 
 
 def describe(name: str) -> str:
@@ -114,7 +118,68 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("describe", help="print the model of a scenario")
     d.add_argument("scenario", choices=sorted(SCENARIOS), help="scenario name")
+    r = sub.add_parser("run", help="simulate a scenario in closed loop and write its outputs")
+    r.add_argument("scenario", choices=sorted(SCENARIOS), help="scenario name")
+    r.add_argument(
+        "--controller",
+        default="projection",
+        help="first-stage controller: 'projection' (the paper's analytical law, default)",
+    )
+    r.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output directory (default runs/<scenario>-<controller>)",
+    )
+    r.add_argument(
+        "--scenario-file",
+        type=Path,
+        default=None,
+        help="a scenario file to use instead of the shipped one",
+    )
+    r.add_argument(
+        "--duration", type=float, default=None, help="simulated time [s] (default: the scenario's)"
+    )
+    r.add_argument(
+        "--seed", type=int, default=None, help="sensor-noise seed (default: the scenario's)"
+    )
+    r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    r.add_argument("--no-figures", action="store_true", help="do not write the PNG figures")
     return p
+
+
+def run(args: argparse.Namespace) -> str:
+    """Run ``hqp-dex run``; returns the text printed at the end."""
+    from problems.exchange import CONTROLLERS, load_exchange, run_exchange
+
+    if args.controller not in CONTROLLERS:
+        raise UnknownNameError("controller", args.controller, CONTROLLERS)
+    sc = load_exchange(args.scenario_file) if args.scenario_file else load_exchange()
+    out = args.out or Path("runs") / f"{args.scenario}-{args.controller}"
+    rec = run_exchange(
+        sc,
+        controller=args.controller,
+        out=out,
+        duration=args.duration,
+        seed=args.seed,
+        progress=not args.no_progress,
+        figures=not args.no_figures,
+    )
+    s = rec.summary
+    lines = [
+        f"{s['scenario']} with the {s['controller']} controller: {s['duration_s']:.3f} s simulated "
+        f"in {s['wall_time_s']:.2f} s wall time",
+        f"  controller tick: median {s['tick_time_us']['median']:.0f} us, "
+        f"p99 {s['tick_time_us']['p99']:.0f} us",
+        f"  plant step:      median {s['plant_step_time_us']['median']:.0f} us, "
+        f"p99 {s['plant_step_time_us']['p99']:.0f} us",
+        f"  object error max: {s['object_position_error_max_m'] * 1e3:.3f} mm, "
+        f"{math.degrees(s['object_orientation_error_max_rad']):.3f} deg",
+        f"  force error max {s['force_error_max_N']:.3f} N; contacts lost {s['contacts_lost']}; "
+        f"object dropped: {s['object_dropped']}",
+        f"  outputs in {out}",
+    ]
+    return "\n".join(lines)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -124,6 +189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "describe":
             print(describe(args.scenario))
+        elif args.command == "run":
+            print(run(args))
     except HqpDexError as exc:
         print(f"hqp-dex: error: {exc}", file=sys.stderr)
         return 2

@@ -17,15 +17,32 @@ from numpy.typing import NDArray
 
 from hqp_dex.contact import ContactType, ExtendedFinger, GraspState, GraspSystem, SoftPad
 from hqp_dex.contact.equilibrium import antipodal_pair
-from hqp_dex.exceptions import HqpDexError, ScenarioError
+from hqp_dex.control import ControllerConfig, ForcePositionGains, TwoStageController
+from hqp_dex.control.force_planner import plan_holding_forces
+from hqp_dex.exceptions import HqpDexError, ScenarioError, UnknownNameError
 from hqp_dex.robots import FingerSpec, GripperSpec, RobotModel, build_planar_grippers
 from hqp_dex.scenario import Choice, Quantity, ScenarioData, Table, TableList, Text, load_toml
 from hqp_dex.spaces import PLANAR
 from hqp_dex.surfaces import Ellipse, FourierStarCurve, Surface
+from sim.contact import ForceSensor, TipContact
+from sim.figures import save_figures
+from sim.plant import Plant, RigidObject
+from sim.record import RunRecord
+from sim.runner import RunSettings, run_closed_loop, summarise
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["EXCHANGE_FILE", "SCHEMA", "ExchangeScenario", "build_exchange", "load_exchange"]
+__all__ = [
+    "EXCHANGE_FILE",
+    "SCHEMA",
+    "ExchangeScenario",
+    "build_controller",
+    "build_exchange",
+    "build_plant",
+    "controller_config",
+    "load_exchange",
+    "run_exchange",
+]
 
 EXCHANGE_FILE = Path(__file__).with_name("exchange.toml")
 
@@ -49,6 +66,8 @@ SCHEMA = Table(
                 "link_length": _positive("length", doc="length of every link"),
                 "link_mass": _positive("mass", doc="mass of every link"),
                 "link_radius": _positive("length", default=0.02),
+                "trunk_rotor_inertia": Quantity("inertia", minimum=0.0, default=0.0),
+                "finger_rotor_inertia": Quantity("inertia", minimum=0.0, default=0.0),
                 "joint_limit": Quantity("angle", minimum=0.0, maximum=math.pi, exclusive=True),
                 "gravity": Quantity("acceleration", shape=(2,)),
                 "grippers": TableList(
@@ -105,6 +124,41 @@ SCHEMA = Table(
                 "posture": Quantity("angle", shape=(None,)),
             }
         ),
+        "initial": Table(
+            {
+                "holding": Quantity(shape=(None,), integer=True, minimum=1),
+                "approach_distance": Quantity("length", minimum=0.0),
+            }
+        ),
+        "plant": Table(
+            {
+                "friction": _positive(),
+                "tangential_stiffness": _positive("stiffness"),
+                "tangential_damping": Quantity("damping", minimum=0.0),
+                "sensor_noise": Quantity("force", minimum=0.0),
+                "sensor_bias": Quantity("force"),
+                "seed": Quantity(integer=True, minimum=0),
+            }
+        ),
+        "controller": Table(
+            {
+                "clik_gain": _positive("rate"),
+                "weight_active": _positive(),
+                "weight_passive": _positive(),
+                "approach_gain": _positive("rate"),
+                "approach_speed": _positive("velocity"),
+                "contact_threshold": _positive("force"),
+                "approach_depth": Quantity("length", minimum=0.0),
+                "contact_speed": _positive("velocity"),
+                "min_force": Quantity("force", minimum=0.0),
+                "k_P": Quantity("stiffness", minimum=0.0),
+                "k_F": Quantity(minimum=0.0),
+                "k_I": Quantity("rate", minimum=0.0),
+                "k_d": Quantity("joint_damping", minimum=0.0),
+                "trunk_kp": Quantity("joint_stiffness", minimum=0.0),
+                "trunk_kd": Quantity("joint_damping", minimum=0.0),
+            }
+        ),
         "tasks": Table(
             {
                 "manipulability_threshold": _positive(),
@@ -139,6 +193,13 @@ class ExchangeScenario:
         object_position, object_rotation: Object pose of the grasp configuration.
         grasp: The configuration with all four tips in contact.
         desired_forces: Desired normal forces of the grasp configuration [N], ``(4,)``.
+        holding: Indices (0-based) of the tips holding the object at the start.
+        initial: The initial configuration of the simulation: the holding tips in contact with
+            the planned forces, the others at the approach distance.
+        initial_forces: Normal forces of the initial configuration [N], ``(4,)`` (planned for
+            the holding tips, nominal for the others).
+        object_mass, object_inertia: [kg], [kg m^2].
+        gravity: [m/s^2], ``(2,)``.
     """
 
     data: ScenarioData
@@ -151,6 +212,12 @@ class ExchangeScenario:
     object_rotation: FloatArray
     grasp: GraspState
     desired_forces: FloatArray
+    holding: tuple[int, ...]
+    initial: GraspState
+    initial_forces: FloatArray
+    object_mass: float
+    object_inertia: float
+    gravity: FloatArray
 
     @property
     def name(self) -> str:
@@ -221,16 +288,42 @@ def build_exchange(data: ScenarioData) -> ExchangeScenario:
     except HqpDexError as exc:
         raise ScenarioError("grasp", f"the grasp cannot be placed: {exc}", src) from None
     lo, hi = v["tasks"]["safe_joint_range"]
-    out = np.flatnonzero((grasp.q < lo) | (grasp.q > hi))
-    if out.size:
-        j = int(out[0])
-        raise ScenarioError(
-            "grasp.posture",
-            f"the placed grasp has joint {robot.joint_names[j]} at "
-            f"{math.degrees(grasp.q[j]):.1f} deg, "
-            f"outside the safe range [{math.degrees(lo):g}, {math.degrees(hi):g}] deg",
-            src,
-        )
+    _check_safe(grasp, robot, lo, hi, "grasp.posture", src)
+    # initial state: holding tips in contact with planned forces, the others at a distance
+    holding = tuple(int(k) - 1 for k in np.asarray(v["initial"]["holding"]).ravel())
+    if (
+        not holding
+        or any(k < 0 or k >= n_tips for k in holding)
+        or len(set(holding)) != len(holding)
+    ):
+        raise ScenarioError("initial.holding", f"expected distinct tip numbers 1..{n_tips}", src)
+    for k in holding:
+        if not fingers[k].contact_type.has_friction:
+            raise ScenarioError(
+                "initial.holding", f"tip {k + 1} is frictionless and cannot hold the object", src
+            )
+    mass = float(v["object"]["mass"])
+    gravity = np.asarray(v["robot"]["gravity"], dtype=np.float64)
+    kin = system.evaluate(grasp)
+    h = list(holding)
+    plan = plan_holding_forces(
+        kin.contact_points[h],
+        kin.normals[h],
+        p_o,
+        forces[h],
+        mass * gravity,
+        0.0,
+        f_min=float(v["controller"]["min_force"]),
+    )
+    initial_forces = np.asarray(forces, dtype=np.float64).copy()
+    initial_forces[h] = plan.normal
+    dl0 = np.full(n_tips, -float(v["initial"]["approach_distance"]))
+    try:
+        dl0[h] = [pad.compression_for_force(float(f)) for f in plan.normal]
+        initial = system.solve_grasp(p_o, R_o, xi, dl0, grasp.q)
+    except HqpDexError as exc:
+        raise ScenarioError("initial", f"the initial state cannot be placed: {exc}", src) from None
+    _check_safe(initial, robot, lo, hi, "initial", src)
     return ExchangeScenario(
         data=data,
         robot=robot,
@@ -242,7 +335,28 @@ def build_exchange(data: ScenarioData) -> ExchangeScenario:
         object_rotation=R_o,
         grasp=grasp,
         desired_forces=np.asarray(forces, dtype=np.float64),
+        holding=holding,
+        initial=initial,
+        initial_forces=initial_forces,
+        object_mass=mass,
+        object_inertia=float(v["object"]["inertia"]),
+        gravity=gravity,
     )
+
+
+def _check_safe(
+    state: GraspState, robot: RobotModel, lo: float, hi: float, field: str, src: str
+) -> None:
+    out = np.flatnonzero((state.q < lo) | (state.q > hi))
+    if out.size:
+        j = int(out[0])
+        raise ScenarioError(
+            field,
+            f"the placed configuration has joint {robot.joint_names[j]} at "
+            f"{math.degrees(state.q[j]):.1f} deg, outside the safe range "
+            f"[{math.degrees(lo):g}, {math.degrees(hi):g}] deg",
+            src,
+        )
 
 
 def _build_robot(data: ScenarioData) -> RobotModel:
@@ -263,7 +377,11 @@ def _build_robot(data: ScenarioData) -> RobotModel:
         seen += tips
         fingers = tuple(
             FingerSpec(
-                f"f{t}", (L,) * int(g["finger_joints"]), (m,) * int(g["finger_joints"]), float(a)
+                f"f{t}",
+                (L,) * int(g["finger_joints"]),
+                (m,) * int(g["finger_joints"]),
+                float(a),
+                rotor_inertia=float(r["finger_rotor_inertia"]),
             )
             for t, a in zip(tips, angles, strict=True)
         )
@@ -277,6 +395,7 @@ def _build_robot(data: ScenarioData) -> RobotModel:
                 fingers=fingers,
                 joint_limit=float(r["joint_limit"]),
                 link_radius=float(r["link_radius"]),
+                rotor_inertia=float(r["trunk_rotor_inertia"]),
             )
         )
     if sorted(seen) != list(range(1, len(seen) + 1)):
@@ -306,3 +425,125 @@ def _build_surface(data: ScenarioData) -> Surface:
         raise
     except HqpDexError as exc:
         raise ScenarioError("object", str(exc), src) from None
+
+
+def controller_config(sc: ExchangeScenario) -> ControllerConfig:
+    """The two-stage controller's parameters of the scenario (``[controller]``)."""
+    c = sc.data.values["controller"]
+    return ControllerConfig(
+        clik_gain=c["clik_gain"],
+        weight_active=c["weight_active"],
+        weight_passive=c["weight_passive"],
+        approach_gain=c["approach_gain"],
+        approach_speed=c["approach_speed"],
+        contact_threshold=c["contact_threshold"],
+        approach_depth=c["approach_depth"],
+        contact_speed=c["contact_speed"],
+        min_force=c["min_force"],
+        gains=ForcePositionGains(
+            k_P=c["k_P"],
+            k_F=c["k_F"],
+            k_I=c["k_I"],
+            k_d=c["k_d"],
+            trunk_kp=c["trunk_kp"],
+            trunk_kd=c["trunk_kd"],
+        ),
+    )
+
+
+def build_controller(sc: ExchangeScenario) -> TwoStageController:
+    """The paper's two-stage controller for the scenario, reset to its initial state."""
+    ctrl = TwoStageController(
+        sc.robot,
+        sc.fingers,
+        holding=sc.holding,
+        object_mass=sc.object_mass,
+        gravity=sc.gravity,
+        nominal_forces=sc.desired_forces,
+        approach_xi=sc.grasp.eta[:, : sc.robot.space.dim_xi],
+        config=controller_config(sc),
+    )
+    ctrl.reset(sc.initial, sc.object_position, sc.object_rotation, sc.initial_forces)
+    return ctrl
+
+
+def build_plant(sc: ExchangeScenario, *, seed: int | None = None) -> Plant:
+    """The plant of the scenario (``[plant]``), reset to the initial state."""
+    p = sc.data.values["plant"]
+    tips = [
+        TipContact(
+            f.frame,
+            f.pad,
+            friction=float(p["friction"]) if f.contact_type.has_friction else 0.0,
+            tangential_stiffness=p["tangential_stiffness"],
+            tangential_damping=p["tangential_damping"],
+        )
+        for f in sc.fingers
+    ]
+    plant = Plant(
+        sc.robot,
+        RigidObject(sc.surface, sc.object_mass, sc.object_inertia),
+        tips,
+        sensor=ForceSensor(noise_std=p["sensor_noise"], bias=p["sensor_bias"]),
+        seed=int(p["seed"]) if seed is None else seed,
+        gravity=sc.gravity,
+    )
+    phi = math.atan2(sc.object_rotation[1, 0], sc.object_rotation[0, 0])
+    plant.reset(sc.initial.q, np.zeros(sc.robot.nq), [*sc.object_position, phi])
+    return plant
+
+
+CONTROLLERS = {"projection": build_controller}
+"""First-stage controllers by name: ``projection`` is the paper's analytical law."""
+
+
+def run_exchange(
+    sc: ExchangeScenario | None = None,
+    *,
+    controller: str = "projection",
+    out: str | Path | None = None,
+    duration: float | None = None,
+    seed: int | None = None,
+    progress: bool = True,
+    figures: bool = True,
+) -> RunRecord:
+    """Simulate the exchange in closed loop and (optionally) write its outputs.
+
+    Args:
+        sc: The scenario (default: the shipped one).
+        controller: Name of the first-stage controller (see :data:`CONTROLLERS`).
+        out: Output directory for ``run.npz``, ``summary.json`` and the figures.
+        duration: Simulated time [s] (default: the scenario's, 4 s).
+        seed: Sensor-noise seed (default: the scenario's).
+        progress: Show a progress bar.
+        figures: Write the PNG figures (with ``out``).
+
+    Raises:
+        UnknownNameError: an unknown controller name.
+    """
+    sc = load_exchange() if sc is None else sc
+    try:
+        make = CONTROLLERS[controller]
+    except KeyError:
+        raise UnknownNameError("controller", controller, CONTROLLERS) from None
+    sim_cfg = sc.data.values["simulation"]
+    dt = float(sim_cfg["step"])
+    T = float(sim_cfg["duration"]) if duration is None else float(duration)
+    plant = build_plant(sc, seed=seed)
+    ctrl = make(sc)
+    record = run_closed_loop(
+        plant, ctrl, RunSettings(T, dt, progress=progress, description=f"{sc.name} ({controller})")
+    )
+    record.summary = summarise(
+        record, controller=controller, scenario=sc.name, dt=dt, holding=sc.holding
+    ) | {"seed": int(plant_seed(sc) if seed is None else seed)}
+    if out is not None:
+        record.save(out)
+        if figures:
+            save_figures(record, sc.robot, sc.surface, out)
+    return record
+
+
+def plant_seed(sc: ExchangeScenario) -> int:
+    """The scenario's sensor-noise seed."""
+    return int(sc.data.values["plant"]["seed"])

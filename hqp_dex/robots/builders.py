@@ -60,12 +60,15 @@ class FingerSpec:
         link_masses: Mass of each phalanx [kg].
         base_angle: Angle of the finger's first joint frame with respect to the palm frame
             [rad] (so that ``q = 0`` spreads the fingers).
+        rotor_inertia: Reflected inertia of each joint's motor (Pinocchio's ``armature``)
+            [kg m^2].
     """
 
     name: str
     link_lengths: tuple[float, ...]
     link_masses: tuple[float, ...]
     base_angle: float = 0.0
+    rotor_inertia: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,7 @@ class GripperSpec:
         fingers: The fingers attached at the palm.
         joint_limit: Mechanical joint limit, symmetric, for every joint [rad].
         link_radius: Radius of the rods (only for the inertia) [m].
+        rotor_inertia: Reflected motor inertia of each trunk joint (``armature``) [kg m^2].
     """
 
     name: str
@@ -91,6 +95,7 @@ class GripperSpec:
     fingers: tuple[FingerSpec, ...]
     joint_limit: float = math.radians(150.0)
     link_radius: float = 0.02
+    rotor_inertia: float = 0.0
 
 
 def _se2(x: float, y: float, angle: float) -> pin.SE3:
@@ -120,6 +125,7 @@ def build_planar_grippers(
     model.name = name or "planar_grippers"
     finger_frames: list[str] = []
     palm_frames: list[str] = []
+    armature: list[float] = []
     seen: set[str] = set()
     for g in grippers:
         _check_links(g.name, g.trunk_lengths, g.trunk_masses)
@@ -131,6 +137,7 @@ def build_planar_grippers(
         parent = 0
         for k, (L, m) in enumerate(zip(g.trunk_lengths, g.trunk_masses, strict=True), start=1):
             parent = _add_rz(model, parent, placement, f"{g.name}_trunk{k}", g.joint_limit)
+            armature.append(g.rotor_inertia)
             model.appendBodyToJoint(
                 parent, rod_inertia(m, L, (1, 0, 0), g.link_radius), pin.SE3.Identity()
             )
@@ -148,6 +155,7 @@ def build_planar_grippers(
             placement = palm_placement * _se2(0.0, 0.0, f.base_angle)
             for k, (L, m) in enumerate(zip(f.link_lengths, f.link_masses, strict=True), start=1):
                 parent = _add_rz(model, parent, placement, f"{f.name}_j{k}", g.joint_limit)
+                armature.append(f.rotor_inertia)
                 model.appendBodyToJoint(
                     parent, rod_inertia(m, L, (1, 0, 0), g.link_radius), pin.SE3.Identity()
                 )
@@ -155,6 +163,7 @@ def build_planar_grippers(
             model.addFrame(pin.Frame(f.name, parent, placement, pin.FrameType.OP_FRAME))
             finger_frames.append(f.name)
     model.gravity = pin.Motion(np.array([gravity[0], gravity[1], 0.0, 0.0, 0.0, 0.0]))
+    model.armature = np.array(armature)
     return RobotModel(model, PLANAR, finger_frames, palm_frames, name=model.name)
 
 

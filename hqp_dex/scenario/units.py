@@ -32,7 +32,9 @@ DIMENSIONS: dict[str, dict[str, float]] = {
     "acceleration": {"m/s^2": 1.0},
     "rate": {"1/s": 1.0},
     "angular_rate": {"rad/s": 1.0, "deg/s": math.pi / 180.0},
-    "velocity": {"m/s": 1.0},
+    "velocity": {"m/s": 1.0, "mm/s": 1e-3},
+    "joint_stiffness": {"N m/rad": 1.0},
+    "joint_damping": {"N m s/rad": 1.0},
 }
 
 _QUANTITY = re.compile(r"^\s*(\[.*\]|[-+0-9.eEinfa]+)\s*(.*?)\s*$")

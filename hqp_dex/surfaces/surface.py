@@ -130,6 +130,7 @@ class Surface(ABC):
         self._geometry_buffer = BufferedFunction(self.f_geometry)
         self._distance_buffer = BufferedFunction(self.f_distance)
         self._samples: SurfaceSample | None = None
+        self._projector: BufferedFunction | None = None
 
     # ------------------------------------------------------------------ to implement
 
@@ -253,6 +254,42 @@ class Surface(ABC):
         """Closest point of the surface to ``p`` (object frame); see
         :func:`hqp_dex.surfaces.closest_point.closest_point`."""
         return closest_point(self, p, xi0, **kwargs)
+
+    def projector(self, iterations: int = 4) -> BufferedFunction:
+        """Warm-started closest-point projection as one buffered CasADi function (hot path).
+
+        ``(xi0, p) -> (xi, c, n, s, r)``: ``iterations`` unrolled Newton steps on
+        ``1/2 |c(xi) - p|^2`` from ``xi0`` (planar curves: Newton with the curvature term, its
+        second derivative floored at a tenth of ``|c_u|^2``; surfaces: Gauss-Newton), the
+        point ``c``, normal ``n`` and signed distance ``s`` at the result, and the tangential
+        residual ``r = max_j |c_xj . (c - p)| / |c_xj|`` [m]. Callers check ``r`` and fall back
+        to :meth:`closest_point` when the warm start was not close enough. Built on first use.
+        """
+        if self._projector is None:
+            xi0 = ca.SX.sym("xi0", self.dim_xi)
+            p = ca.SX.sym("p", self.space.dim_p)
+            xi = xi0
+            for _ in range(iterations):
+                _, g, H = self.f_distance(xi, p)
+                cx = self.f_tangents(xi)
+                if self.dim_xi == 1:
+                    xi = xi - g / ca.fmax(H, 0.1 * (cx.T @ cx))
+                else:
+                    xi = xi - ca.solve(cx.T @ cx, g)
+            c, cx, _, n, _, _ = self.f_geometry(xi)
+            e = c - p
+            res = [ca.fabs(ca.dot(cx[:, j], e)) / ca.norm_2(cx[:, j]) for j in range(self.dim_xi)]
+            r = res[0] if len(res) == 1 else ca.fmax(res[0], res[1])
+            s = ca.dot(n, p - c)
+            f = dense_function(
+                f"{c_identifier(self.name, 's')}_project",
+                [xi0, p],
+                [xi, c, n, s, r],
+                ["xi0", "p"],
+                ["xi", "c", "n", "s", "r"],
+            )
+            self._projector = BufferedFunction(f)
+        return self._projector
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r})"

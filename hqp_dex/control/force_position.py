@@ -1,0 +1,158 @@
+"""Second stage: parallel force/position control of the fingers (eq. 16), joint PD of the rest.
+
+For the joints ``q_fi`` of finger ``i`` (the joints between its palm and its tip):
+
+    tau_i = J_i^T (k_P dp_i + f_di + k_F df_ni + k_I int df_ni) - k_d q_dot_i + g_i(q)   (eq. 16)
+
+where ``J_i`` is the Jacobian of the fingertip position with respect to ``q_fi``, ``dp_i`` the error
+between the tip position computed from the references ``q_d`` and the current one, both relative
+to the palm and expressed in the palm frame (section 3), ``f_di = f_di (-n_i)`` the desired
+contact force (pushing along the inward normal), ``df_ni = (f_di - f_ni) (-n_i)`` the force error
+projected on the normal, with ``f_ni`` the measured normal force, and ``g_i`` the gravity torques.
+The integral runs only while the finger is force-controlled (in contact). Joints that belong to
+no finger (the trunks) follow ``tau = K_p (q_d - q) - K_d q_dot + g(q)``, plus (optionally, on
+by default) the feedforward ``J_t^T f_d`` of the desired contact forces of their fingers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from hqp_dex.exceptions import ModelError
+from hqp_dex.robots.robot import RobotModel
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["ForcePositionGains", "ParallelForcePosition"]
+
+
+@dataclass(frozen=True)
+class ForcePositionGains:
+    """Gains of eq. (16) and of the joint PD.
+
+    Attributes:
+        k_P: Position gain [N/m]. k_F: Proportional force gain [-]. k_I: Integral force gain
+            [1/s]. k_d: Finger joint damping [N m s/rad]. trunk_kp: Joint stiffness of the
+            other joints [N m/rad]. trunk_kd: Their damping [N m s/rad].
+        trunk_force_feedforward: Whether the other joints also receive ``J^T f_d`` of the
+            desired contact forces (the load of the held object, which their PD would otherwise
+            take up as a position error).
+    """
+
+    k_P: float = 3000.0
+    k_F: float = 0.5
+    k_I: float = 20.0
+    k_d: float = 5.0
+    trunk_kp: float = 1000.0
+    trunk_kd: float = 20.0
+    trunk_force_feedforward: bool = True
+
+
+class ParallelForcePosition:
+    """Eq. (16) for every finger, joint PD with gravity compensation for the other joints.
+
+    Args:
+        robot: The robot (its palm frames define the fingers' joints).
+        tips: Finger frames in tip order.
+        gains: The gains.
+
+    Raises:
+        ModelError: a finger frame that no palm frame of the robot precedes.
+    """
+
+    def __init__(self, robot: RobotModel, tips: Sequence[str], gains: ForcePositionGains) -> None:
+        self.robot = robot
+        self.tips = tuple(tips)
+        self.gains = gains
+        self._data = robot.model.createData()
+        self.palm_of: list[str] = []
+        self.finger_joints: list[NDArray[np.int64]] = []
+        palm_chains = {p: set(robot.chain(p).tolist()) for p in robot.palm_frames}
+        for tip in self.tips:
+            chain = robot.chain(tip)
+            owners = [p for p, c in palm_chains.items() if c <= set(chain.tolist())]
+            if not owners:
+                raise ModelError(f"finger {tip!r}: no palm frame precedes it in the robot")
+            palm = max(owners, key=lambda p: len(palm_chains[p]))
+            self.palm_of.append(palm)
+            self.finger_joints.append(np.array([j for j in chain if j not in palm_chains[palm]]))
+        fj = np.concatenate(self.finger_joints) if self.finger_joints else np.zeros(0, int)
+        self.other_joints = np.setdiff1d(np.arange(robot.nq), fj)
+        self.integral = np.zeros(len(self.tips))
+        self._ref = robot.model.createData()
+        self._fids = [robot.frame_id(t) for t in self.tips]
+        self._pids = [robot.frame_id(p) for p in self.palm_of]
+
+    def reset(self) -> None:
+        """Clear the force integrals."""
+        self.integral[:] = 0.0
+
+    def torques(
+        self,
+        q: FloatArray,
+        q_dot: FloatArray,
+        q_d: FloatArray,
+        f_measured: FloatArray,
+        f_desired: FloatArray,
+        normals: FloatArray,
+        force_controlled: NDArray[np.bool_],
+        dt: float,
+        integral_projector: FloatArray | None = None,
+    ) -> FloatArray:
+        """Joint torques [N m], ``(nq,)``.
+
+        Args:
+            q, q_dot: Measured joints [rad], [rad/s].
+            q_d: First-stage references [rad].
+            f_measured: Measured normal forces [N], ``(N,)``.
+            f_desired: Desired normal forces [N], ``(N,)``.
+            normals: Outward contact normals in the world, ``(N, d)``.
+            force_controlled: Which fingers are in contact (force terms and integral on).
+            dt: Control period [s] (for the integral).
+            integral_projector: Optional ``(N, N)`` matrix applied to the vector of force
+                errors before it is integrated (default: identity, eq. 16 as printed); see
+                :class:`~hqp_dex.control.two_stage.TwoStageController` for its use.
+        """
+        g = self.gains
+        robot = self.robot
+        d = robot.space.dim_p
+        model = robot.model
+        data = self._data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        grav = pin.computeGeneralizedGravity(model, data, q)
+        ref = self._ref
+        pin.framesForwardKinematics(model, ref, q_d)
+        tau = np.array(grav)
+        o = self.other_joints
+        tau[o] += g.trunk_kp * (q_d[o] - q[o]) - g.trunk_kd * q_dot[o]
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        df_all = np.where(force_controlled, f_desired - f_measured, 0.0)
+        if integral_projector is None:
+            self.integral += df_all * dt
+        else:
+            self.integral += (integral_projector @ df_all) * dt
+        for i in range(len(self.tips)):
+            fid, pid = self._fids[i], self._pids[i]
+            Mp, Mt = data.oMf[pid], data.oMf[fid]
+            Mp_d, Mt_d = ref.oMf[pid], ref.oMf[fid]
+            Rp = Mp.rotation[:d, :d]
+            rel = Rp.T @ (Mt.translation[:d] - Mp.translation[:d])
+            rel_d = Mp_d.rotation[:d, :d].T @ (Mt_d.translation[:d] - Mp_d.translation[:d])
+            F = g.k_P * (Rp @ (rel_d - rel))
+            if force_controlled[i]:
+                df = float(df_all[i])
+                inward = -normals[i]
+                F = F + (f_desired[i] + g.k_F * df + g.k_I * self.integral[i]) * inward
+            jj = self.finger_joints[i]
+            J6 = pin.getFrameJacobian(model, data, fid, lwa)
+            J = J6[:d][:, jj]
+            tau[jj] += J.T @ F - g.k_d * q_dot[jj]
+            if g.trunk_force_feedforward and force_controlled[i]:
+                tau[o] += J6[:d][:, o].T @ (f_desired[i] * -normals[i])
+        return tau

@@ -1,0 +1,80 @@
+"""Soft-pad fingertip contacts of the plant (sections 2.2 and 5.2).
+
+Each fingertip carries a pad of rest length ``l`` between the finger frame ``Sigma_f`` and the
+tip point (eq. 4). The plant finds the closest point of the object surface to the finger-frame
+origin ``o_f``; with ``s`` its signed distance, the pad is compressed by ``delta_l = l - s`` when
+``s < l``. Along the surface normal ``n`` (outward, at the closest point) the pad is a
+spring-damper that never pulls:
+
+    f_n = max(0, k delta_l + d delta_l_dot),        delta_l_dot = -n . v_rel
+
+where ``v_rel`` is the velocity of ``o_f`` relative to the object's material point at ``o_f``.
+The force on the finger is ``f_n n`` (on the object ``-f_n n``), applied at the contact point.
+
+Friction (frictional tips only): Coulomb with stick and slip, as an elasto-plastic anchor
+model. While the tip sticks, the contact point is tied to a material point ``a`` of the object
+by a stiff tangential spring-damper, ``f_t = -k_t delta_t - d_t v_t`` (``delta_t`` the
+tangential displacement from the anchor, ``v_t`` the tangential relative velocity). The force
+is limited to the friction cone ``|f_t| <= mu f_n``; when the limit is reached the tip slips and,
+after the integration step, the anchor is moved so that the spring force equals ``mu f_n``.
+Frictionless tips transmit no tangential force.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hqp_dex.contact.pad import SoftPad
+from hqp_dex.exceptions import ModelError
+
+__all__ = ["ForceSensor", "TipContact"]
+
+
+@dataclass(frozen=True)
+class TipContact:
+    """Contact parameters of one fingertip.
+
+    Attributes:
+        frame: Finger frame ``Sigma_f`` in the robot model.
+        pad: The soft pad (``l``, ``k``, ``d``).
+        friction: Coulomb coefficient ``mu`` (0 for a frictionless tip).
+        tangential_stiffness: ``k_t`` of the stick spring [N/m].
+        tangential_damping: ``d_t`` of the stick spring [N s/m].
+    """
+
+    frame: str
+    pad: SoftPad
+    friction: float = 0.0
+    tangential_stiffness: float = 5e4
+    tangential_damping: float = 50.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.friction) and self.friction >= 0):
+            raise ModelError(f"tip {self.frame}: friction should be >= 0 but got {self.friction}")
+        if self.friction > 0 and not self.tangential_stiffness > 0:
+            raise ModelError(
+                f"tip {self.frame}: a frictional tip needs tangential_stiffness > 0, "
+                f"got {self.tangential_stiffness}"
+            )
+
+    @property
+    def frictional(self) -> bool:
+        return self.friction > 0
+
+
+@dataclass(frozen=True)
+class ForceSensor:
+    """Fingertip sensor of the normal force: ``f_meas = f_n + bias + noise_std * N(0, 1)``.
+
+    Attributes:
+        noise_std: Standard deviation of the additive Gaussian noise [N].
+        bias: Constant offset [N].
+    """
+
+    noise_std: float = 0.0
+    bias: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.noise_std) and self.noise_std >= 0):
+            raise ModelError(f"force sensor: noise_std should be >= 0 but got {self.noise_std}")

@@ -1,0 +1,393 @@
+"""The plant: planar grippers and a rigid object with soft-pad contacts, integrated by RK4.
+
+State ``x = (q, p_o, phi_o, q_dot, v_o, w_o)``: the robot joints (Pinocchio forward dynamics,
+ABA), the object's planar pose and twist. The object is a rigid body of mass ``m`` and inertia
+``I`` about its frame origin (its centre of mass) under gravity in the plane. Contact forces
+(see :mod:`sim.contact`) act on the fingers at the contact point through the point Jacobian,
+and on the object (opposite). Joint torques are held constant over a step (zero-order hold).
+Integration: classical fourth-order Runge-Kutta with the step of section 5.2 (2 ms); the
+friction anchors, a discrete state, are updated after each step.
+
+The plant simulates planar systems (the case study); a spatial robot is refused.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from hqp_dex._validation import as_array
+from hqp_dex.exceptions import ConvergenceError, ModelError
+from hqp_dex.robots.robot import RobotModel
+from hqp_dex.surfaces.surface import Surface
+from sim.contact import ForceSensor, TipContact
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["ContactState", "Plant", "RigidObject"]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(frozen=True)
+class RigidObject:
+    """The manipulated object.
+
+    Attributes:
+        surface: Its surface (planar closed curve), in the object frame.
+        mass: [kg].
+        inertia: Moment of inertia about the object-frame origin (its centre of mass) [kg m^2].
+    """
+
+    surface: Surface
+    mass: float
+    inertia: float
+
+    def __post_init__(self) -> None:
+        if not self.surface.space.is_planar:
+            raise ModelError("the plant simulates planar objects; got a spatial surface")
+        for key in ("mass", "inertia"):
+            val = getattr(self, key)
+            if not (math.isfinite(val) and val > 0):
+                raise ModelError(f"object {key} should be positive but got {val}")
+
+
+@dataclass
+class ContactState:
+    """Contact quantities of every tip at the current plant state.
+
+    Attributes:
+        in_contact: Whether the pad is compressed, ``(N,)``.
+        force_normal: True normal force ``f_n`` [N], ``(N,)``.
+        force_tangential: Tangential (friction) force on the finger [N], ``(N,)``.
+        delta_l: Pad compression ``l - s`` [m] (negative out of contact), ``(N,)``.
+        xi: Closest-point chart coordinates, ``(N, 1)``.
+        points: Closest points (contact points) in the world [m], ``(N, 2)``.
+        normals: Outward normals at those points, ``(N, 2)``.
+        slipping: Whether a frictional tip is at the friction-cone limit, ``(N,)``.
+    """
+
+    in_contact: NDArray[np.bool_]
+    force_normal: FloatArray
+    force_tangential: FloatArray
+    delta_l: FloatArray
+    xi: FloatArray
+    points: FloatArray
+    normals: FloatArray
+    slipping: NDArray[np.bool_]
+
+
+class Plant:
+    """Planar multibody plant with soft-pad fingertip contacts.
+
+    Args:
+        robot: The robot (planar), or ``None`` for an object alone.
+        obj: The object, or ``None`` for a robot alone.
+        tips: Contact parameters of the fingertips that touch the object.
+        sensor: Normal-force sensor model (noise and bias) of every tip.
+        seed: Seed of the sensor noise.
+        gravity: Gravity in the plane [m/s^2]; default: the robot model's, else ``(0, -9.81)``.
+
+    Raises:
+        ModelError: a spatial robot or surface, tips without an object, unknown tip frames.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel | None,
+        obj: RigidObject | None,
+        tips: Sequence[TipContact] = (),
+        *,
+        sensor: ForceSensor | None = None,
+        seed: int = 0,
+        gravity: ArrayLike | None = None,
+    ) -> None:
+        if robot is not None and not robot.space.is_planar:
+            raise ModelError("the plant simulates planar systems; got a spatial robot")
+        if tips and (robot is None or obj is None):
+            raise ModelError("fingertip contacts need both a robot and an object")
+        self.robot = robot
+        self.obj = obj
+        self.tips = tuple(tips)
+        self.sensor = sensor or ForceSensor()
+        self.rng = np.random.default_rng(seed)
+        self.nq = robot.nq if robot is not None else 0
+        self.N = len(self.tips)
+        if gravity is not None:
+            self.gravity = as_array("gravity", gravity, (2,)).copy()
+        elif robot is not None:
+            self.gravity = np.array(robot.model.gravity.linear[:2])
+        else:
+            self.gravity = np.array([0.0, -9.81])
+        if obj is not None:
+            self._projector = obj.surface.projector()
+        if robot is not None:
+            self._model = robot.model
+            self._data = robot.model.createData()
+            self._fids = [robot.frame_id(t.frame) for t in self.tips]
+        n = self.nq
+        self._i_po = slice(n, n + 2)
+        self._i_phi = n + 2
+        self._i_v = slice(n + 3, 2 * n + 3)
+        self._i_vo = slice(2 * n + 3, 2 * n + 5)
+        self._i_w = 2 * n + 5
+        self.x = np.zeros(2 * n + 6)
+        self.t = 0.0
+        self._xi = np.zeros((self.N, 1))
+        self._anchor = np.full((self.N, 2), np.nan)  # object-frame material points
+        self._tau = np.zeros(n)
+        self._contact = self._empty_contact()
+        self._zero_tau = np.zeros(n)
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def q(self) -> FloatArray:
+        return self.x[: self.nq]
+
+    @property
+    def v(self) -> FloatArray:
+        return self.x[self._i_v]
+
+    @property
+    def object_pose(self) -> FloatArray:
+        """``(x, y, phi)`` [m, m, rad]."""
+        return np.array([*self.x[self._i_po], self.x[self._i_phi]])
+
+    @property
+    def object_twist(self) -> FloatArray:
+        """``(v_x, v_y, w)`` [m/s, m/s, rad/s]."""
+        return np.array([*self.x[self._i_vo], self.x[self._i_w]])
+
+    def reset(
+        self,
+        q: ArrayLike | None = None,
+        v: ArrayLike | None = None,
+        object_pose: ArrayLike = (0.0, 0.0, 0.0),
+        object_twist: ArrayLike = (0.0, 0.0, 0.0),
+        *,
+        t: float = 0.0,
+    ) -> None:
+        """Set the state; contacts found from scratch, friction anchors at the contact points."""
+        n = self.nq
+        self.x[:n] = as_array("q", q if q is not None else np.zeros(n), (n,))
+        self.x[self._i_v] = as_array("v", v if v is not None else np.zeros(n), (n,))
+        pose = as_array("object_pose", object_pose, (3,))
+        twist = as_array("object_twist", object_twist, (3,))
+        self.x[self._i_po] = pose[:2]
+        self.x[self._i_phi] = pose[2]
+        self.x[self._i_vo] = twist[:2]
+        self.x[self._i_w] = twist[2]
+        self.t = float(t)
+        self._anchor[:] = np.nan
+        if self.N:
+            self._locate(self.x, robust=True)
+        self._post_step()
+
+    # ------------------------------------------------------------------ integration
+
+    def step(self, tau: ArrayLike, dt: float) -> None:
+        """Advance by ``dt`` [s] with joint torques ``tau`` [N m] held constant (RK4)."""
+        tau_a = as_array("tau", tau, (self.nq,))
+        x = self.x
+        k1 = self._deriv(x, tau_a)
+        k2 = self._deriv(x + 0.5 * dt * k1, tau_a)
+        k3 = self._deriv(x + 0.5 * dt * k2, tau_a)
+        k4 = self._deriv(x + dt * k3, tau_a)
+        self.x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if not np.all(np.isfinite(self.x)):
+            raise ModelError(f"the plant state became non-finite at t = {self.t + dt:.4f} s")
+        self.t += dt
+        self._post_step()
+
+    def contacts(self) -> ContactState:
+        """Contact quantities at the current state (after the last :meth:`step`/:meth:`reset`)."""
+        return self._contact
+
+    def measure_normal_forces(self) -> FloatArray:
+        """Fingertip sensor readings ``f_n + bias + noise`` [N], ``(N,)``."""
+        s = self.sensor
+        f = self._contact.force_normal + s.bias
+        if s.noise_std > 0:
+            f = f + s.noise_std * self.rng.standard_normal(self.N)
+        return f
+
+    def energy(self) -> float:
+        """Kinetic plus gravitational potential energy of robot and object [J] (contacts'
+        elastic energy not included)."""
+        E = 0.0
+        if self.robot is not None:
+            q, v = self.q, self.v
+            E += float(pin.computeKineticEnergy(self._model, self._data, q, v))
+            E += float(pin.computePotentialEnergy(self._model, self._data, q))
+        if self.obj is not None:
+            m = self.obj.mass
+            vo = self.x[self._i_vo]
+            E += 0.5 * m * float(vo @ vo) + 0.5 * self.obj.inertia * self.x[self._i_w] ** 2
+            E -= m * float(self.gravity @ self.x[self._i_po])
+        return E
+
+    # ------------------------------------------------------------------ internals
+
+    def _empty_contact(self) -> ContactState:
+        N = self.N
+        return ContactState(
+            in_contact=np.zeros(N, dtype=bool),
+            force_normal=np.zeros(N),
+            force_tangential=np.zeros(N),
+            delta_l=np.full(N, -np.inf),
+            xi=np.zeros((N, 1)),
+            points=np.zeros((N, 2)),
+            normals=np.zeros((N, 2)),
+            slipping=np.zeros(N, dtype=bool),
+        )
+
+    def _locate(self, x: FloatArray, *, robust: bool = False) -> None:
+        """Closest points of every finger-frame origin (warm-started from the last ones)."""
+        if self.robot is None or self.obj is None:
+            return
+        q = x[: self.nq]
+        pin.framesForwardKinematics(self._model, self._data, q)
+        c, s = math.cos(x[self._i_phi]), math.sin(x[self._i_phi])
+        R = np.array([[c, -s], [s, c]])
+        p_o = x[self._i_po]
+        for i, fid in enumerate(self._fids):
+            o_f = self._data.oMf[fid].translation[:2]
+            p_loc = R.T @ (o_f - p_o)
+            self._xi[i] = self._project(p_loc, i, robust)[0]
+
+    def _project(
+        self, p_loc: FloatArray, i: int, robust: bool = False
+    ) -> tuple[FloatArray, FloatArray, FloatArray, float, FloatArray]:
+        """Closest point of the object-frame point ``p_loc`` for tip ``i``: chart coordinates,
+        point, normal, signed distance and unit tangent (all in the object frame)."""
+        surf = self.obj.surface  # type: ignore[union-attr]
+        if not robust:
+            proj = self._projector
+            proj.inputs[0][:] = self._xi[i]
+            proj.inputs[1][:] = p_loc
+            proj.eval()
+            xi, c, n, s, r = proj.outputs
+            if r[0] <= 1e-10:
+                # planar Gauss frame [n, t]: t is n rotated by +90 deg
+                return xi.copy(), c.copy(), n.copy(), float(s[0]), np.array([-n[1], n[0]])
+        try:
+            cp = surf.closest_point(p_loc, None if robust else self._xi[i])
+        except ConvergenceError:
+            cp = surf.closest_point(p_loc)
+        n = cp.normal
+        return cp.xi, cp.point, n, cp.signed_distance, np.array([-n[1], n[0]])
+
+    def _deriv(self, x: FloatArray, tau: FloatArray, record: bool = False) -> FloatArray:
+        """State derivative; with ``record`` also store the contact quantities (and skip the
+        robot's forward dynamics, which the record does not need)."""
+        n = self.nq
+        dx = np.zeros_like(x)
+        q, v = x[:n], x[self._i_v]
+        dx[:n] = v
+        dx[self._i_po] = x[self._i_vo]
+        dx[self._i_phi] = x[self._i_w]
+        tau_ext = np.zeros(n)
+        F_obj = np.zeros(2)
+        M_obj = 0.0
+        if self.robot is not None and self.N:
+            model, data = self._model, self._data
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            phi = x[self._i_phi]
+            c, s = math.cos(phi), math.sin(phi)
+            R = np.array([[c, -s], [s, c]])
+            p_o = x[self._i_po]
+            v_o = x[self._i_vo]
+            w = x[self._i_w]
+            for i, (tip, fid) in enumerate(zip(self.tips, self._fids, strict=True)):
+                o_f = data.oMf[fid].translation[:2]
+                xi, c_loc, n_loc, dist, t_loc = self._project(R.T @ (o_f - p_o), i)
+                pad = tip.pad
+                if record:
+                    self._xi[i] = xi
+                    cs = self._contact
+                    cs.xi[i] = xi
+                    cs.delta_l[i] = pad.rest_length - dist
+                    cs.points[i] = p_o + R @ c_loc
+                    cs.normals[i] = R @ n_loc
+                    cs.in_contact[i] = False
+                    cs.force_normal[i] = 0.0
+                    cs.force_tangential[i] = 0.0
+                    cs.slipping[i] = False
+                if dist >= pad.rest_length:
+                    continue
+                J6 = pin.getFrameJacobian(model, data, fid, _LWA)
+                nrm = R @ n_loc
+                c_w = p_o + R @ c_loc
+                r_of = o_f - p_o
+                v_f = J6[:2] @ v
+                v_rel = v_f - (v_o + w * np.array([-r_of[1], r_of[0]]))
+                f_n = pad.stiffness * (pad.rest_length - dist) - pad.damping * float(nrm @ v_rel)
+                if f_n <= 0.0:
+                    continue  # the pad never pulls
+                F = f_n * nrm
+                f_t = 0.0
+                slipping = False
+                if tip.frictional and not np.isnan(self._anchor[i, 0]):
+                    tang = R @ t_loc
+                    a_w = p_o + R @ self._anchor[i]
+                    delta_t = float(tang @ (c_w - a_w))
+                    f_t = -tip.tangential_stiffness * delta_t - tip.tangential_damping * float(
+                        tang @ v_rel
+                    )
+                    lim = tip.friction * f_n
+                    if abs(f_t) > lim:
+                        f_t = math.copysign(lim, f_t)
+                        slipping = True
+                    F = F + f_t * tang
+                r = c_w - o_f
+                Jp = J6[:2] + np.outer([-r[1], r[0]], J6[5])
+                tau_ext += Jp.T @ F
+                F_obj -= F
+                rc = c_w - p_o
+                M_obj -= rc[0] * F[1] - rc[1] * F[0]
+                if record:
+                    cs.in_contact[i] = True
+                    cs.force_normal[i] = f_n
+                    cs.force_tangential[i] = f_t
+                    cs.slipping[i] = slipping
+        if self.robot is not None and not record:
+            dx[self._i_v] = pin.aba(self._model, self._data, q, v, tau + tau_ext)
+        if self.obj is not None:
+            dx[self._i_vo] = self.gravity + F_obj / self.obj.mass
+            dx[self._i_w] = M_obj / self.obj.inertia
+        return dx
+
+    def _post_step(self) -> None:
+        """Record the contacts at the new state and update the friction anchors."""
+        if not self.N:
+            return
+        self._deriv(self.x, self._zero_tau, record=True)
+        cs = self._contact
+        phi = self.x[self._i_phi]
+        c, s = math.cos(phi), math.sin(phi)
+        R = np.array([[c, -s], [s, c]])
+        p_o = self.x[self._i_po]
+        for i, tip in enumerate(self.tips):
+            if not tip.frictional:
+                continue
+            if not cs.in_contact[i]:
+                self._anchor[i] = np.nan
+                continue
+            c_loc = R.T @ (cs.points[i] - p_o)
+            if np.isnan(self._anchor[i, 0]):
+                self._anchor[i] = c_loc  # contact begins: stick where it touched
+                continue
+            if cs.slipping[i]:
+                # slide the anchor so that the stick spring holds exactly mu f_n
+                n_loc = R.T @ cs.normals[i]
+                t_loc = np.array([-n_loc[1], n_loc[0]])
+                lim = tip.friction * cs.force_normal[i] / tip.tangential_stiffness
+                delta = float(t_loc @ (c_loc - self._anchor[i]))
+                self._anchor[i] = c_loc - math.copysign(min(abs(delta), lim), delta) * t_loc

@@ -1,0 +1,105 @@
+"""Run records: time histories with named channels, saved as ``run.npz`` + ``summary.json``.
+
+A :class:`RunRecord` holds one array per channel, first axis the sample index (one sample
+per control tick, taken at the tick's time, before its torques act). :func:`load_run` reads a
+run directory back as named arrays.
+
+Channels written by :func:`sim.runner.run_closed_loop`:
+
+==========================  ===================  ==============================================
+channel                     shape                meaning
+==========================  ===================  ==============================================
+``t``                       (n,)                 time [s]
+``q``, ``q_dot``            (n, nq)              plant joints [rad], [rad/s]
+``tau``                     (n, nq)              commanded torques [N m]
+``q_d``                     (n, nq)              first-stage joint references [rad]
+``eta_d``                   (n, N, dim_eta)      first-stage contact variables (all of them)
+``object_pose``             (n, 3)               plant object pose ``(x, y, phi)``
+``object_pose_desired``     (n, 3)               desired object pose
+``force_normal``            (n, N)               measured normal forces [N]
+``force_true``              (n, N)               true normal forces [N]
+``force_desired``           (n, N)               desired normal forces [N]
+``in_contact``              (n, N)               plant: pad compressed
+``in_grasp``                (n, N)               controller: finger in the grasp (eq. 15)
+``slipping``                (n, N)               plant: frictional tip at the cone limit
+``e_o``                     (n, N, 3)            per-finger object pose errors of eq. (15)
+``friction_demand``         (n,)                 tangential/normal ratio the holders need
+``tick_time``               (n,)                 controller time per tick [s] (wall clock)
+``plant_time``              (n,)                 plant time per step [s] (wall clock)
+==========================  ===================  ==============================================
+
+The two timing channels are wall-clock measurements and differ between runs; every other
+channel is reproducible exactly for the same scenario and seed.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hqp_dex.exceptions import HqpDexError
+
+__all__ = ["TIMING_CHANNELS", "RunRecord", "load_run"]
+
+TIMING_CHANNELS = ("tick_time", "plant_time")
+
+
+@dataclass
+class RunRecord(Mapping[str, NDArray[Any]]):
+    """Named time histories of a run plus its summary.
+
+    Access channels as ``record["q"]`` or ``record.q``.
+    """
+
+    channels: dict[str, NDArray[Any]]
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> NDArray[Any]:
+        return self.channels[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.channels)
+
+    def __len__(self) -> int:
+        return len(self.channels)
+
+    def __getattr__(self, key: str) -> NDArray[Any]:
+        channels = self.__dict__.get("channels", {})
+        if key in channels:
+            return channels[key]
+        raise AttributeError(key)
+
+    def save(self, directory: str | Path) -> Path:
+        """Write ``run.npz`` and ``summary.json`` into ``directory`` (created if needed)."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(d / "run.npz", **self.channels)  # type: ignore[arg-type]
+        (d / "summary.json").write_text(json.dumps(self.summary, indent=2, sort_keys=True) + "\n")
+        return d
+
+
+class RunLoadError(HqpDexError, OSError):
+    """A run directory without a readable ``run.npz``."""
+
+
+def load_run(directory: str | Path) -> RunRecord:
+    """Read a run directory written by :meth:`RunRecord.save`.
+
+    Raises:
+        RunLoadError: no ``run.npz`` in ``directory``.
+    """
+    d = Path(directory)
+    path = d / "run.npz"
+    if not path.is_file():
+        raise RunLoadError(f"no run.npz in {d}; expected the output directory of 'hqp-dex run'")
+    with np.load(path) as data:
+        channels = {k: data[k] for k in data.files}
+    summary_path = d / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    return RunRecord(channels, summary)

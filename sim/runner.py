@@ -1,0 +1,198 @@
+"""Closing the loop: plant and controller stepped together, with the run recorded.
+
+At each control tick ``k`` (time ``t_k = k dt``) the controller reads the plant's joints and
+force sensors and computes torques, which the plant then holds over ``[t_k, t_k + dt]`` while it
+integrates by RK4 (zero-order hold, controller and plant at the same rate, section 5.2).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from hqp_dex.control.two_stage import TickInfo
+from sim.plant import Plant
+from sim.record import RunRecord
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["Controller", "RunSettings", "run_closed_loop", "summarise"]
+
+
+class Controller(Protocol):
+    """What the loop needs of a controller."""
+
+    p_d: FloatArray
+    R_d: FloatArray
+
+    def tick(
+        self, q: FloatArray, q_dot: FloatArray, f_measured: FloatArray, dt: float
+    ) -> tuple[FloatArray, TickInfo]: ...
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Duration [s], step [s] and whether to show a progress bar."""
+
+    duration: float
+    dt: float
+    progress: bool = True
+    description: str = "simulating"
+
+
+def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings) -> RunRecord:
+    """Run the loop and record every tick (channels of :mod:`sim.record`)."""
+    dt = settings.dt
+    n = round(settings.duration / dt)
+    nq, N = plant.nq, plant.N
+    ch: dict[str, NDArray[Any]] = {
+        "t": np.zeros(n),
+        "q": np.zeros((n, nq)),
+        "q_dot": np.zeros((n, nq)),
+        "tau": np.zeros((n, nq)),
+        "q_d": np.zeros((n, nq)),
+        "object_pose": np.zeros((n, 3)),
+        "object_pose_desired": np.zeros((n, 3)),
+        "force_normal": np.zeros((n, N)),
+        "force_true": np.zeros((n, N)),
+        "force_desired": np.zeros((n, N)),
+        "in_contact": np.zeros((n, N), dtype=bool),
+        "in_grasp": np.zeros((n, N), dtype=bool),
+        "slipping": np.zeros((n, N), dtype=bool),
+        "friction_demand": np.zeros(n),
+        "tick_time": np.zeros(n),
+        "plant_time": np.zeros(n),
+    }
+    R_d = controller.R_d
+    pose_d = np.array([*controller.p_d, math.atan2(R_d[1, 0], R_d[0, 0])])
+    clock = time.perf_counter
+    wall0 = clock()
+    bar = tqdm(
+        total=n, desc=settings.description, unit="tick", disable=not settings.progress, leave=False
+    )
+    for k in range(n):
+        cs = plant.contacts()
+        f_meas = plant.measure_normal_forces()
+        q, v = plant.q.copy(), plant.v.copy()
+        a = clock()
+        tau, info = controller.tick(q, v, f_meas, dt)
+        b = clock()
+        if k == 0:  # shapes of the controller's outputs
+            ch["eta_d"] = np.zeros((n, *info.eta_d.shape))
+            ch["e_o"] = np.zeros((n, *info.e_o.shape))
+        ch["t"][k] = plant.t
+        ch["q"][k] = q
+        ch["q_dot"][k] = v
+        ch["tau"][k] = tau
+        ch["q_d"][k] = info.q_d
+        ch["eta_d"][k] = info.eta_d
+        ch["object_pose"][k] = plant.object_pose
+        ch["object_pose_desired"][k] = pose_d
+        ch["force_normal"][k] = f_meas
+        ch["force_true"][k] = cs.force_normal
+        ch["force_desired"][k] = info.force_desired
+        ch["in_contact"][k] = cs.in_contact
+        ch["in_grasp"][k] = info.in_grasp
+        ch["slipping"][k] = cs.slipping
+        ch["e_o"][k] = info.e_o
+        ch["friction_demand"][k] = info.friction_demand
+        c = clock()
+        plant.step(tau, dt)
+        ch["plant_time"][k] = clock() - c
+        ch["tick_time"][k] = b - a
+        bar.update(1)
+    bar.close()
+    wall = clock() - wall0
+    return RunRecord(ch, {"wall_time_s": wall})
+
+
+def _stats_us(x: FloatArray) -> dict[str, float]:
+    return {
+        "median": float(np.median(x) * 1e6),
+        "p99": float(np.percentile(x, 99) * 1e6),
+        "max": float(np.max(x) * 1e6),
+    }
+
+
+def summarise(
+    record: RunRecord,
+    *,
+    controller: str,
+    scenario: str,
+    dt: float,
+    holding: tuple[int, ...],
+    settle_time: float = 0.5,
+    drop_distance: float = 0.05,
+) -> dict[str, Any]:
+    """The summary of a run (written as ``summary.json``).
+
+    Args:
+        record: The run.
+        controller, scenario: Names.
+        dt: Control period [s].
+        holding: Indices of the holding tips (for the settled force errors).
+        settle_time: Time after which force errors count as settled [s].
+        drop_distance: Object position error beyond which the object counts as dropped [m].
+
+    Force errors count only while the tip is in the grasp (``in_grasp``); a contact counts as
+    lost when a tip in the grasp has no pad compression in the plant at a later tick.
+    """
+    t = record["t"]
+    pose, pose_d = record["object_pose"], record["object_pose_desired"]
+    pos_err = np.linalg.norm(pose[:, :2] - pose_d[:, :2], axis=1)
+    ang_err = np.abs(
+        np.arctan2(np.sin(pose[:, 2] - pose_d[:, 2]), np.cos(pose[:, 2] - pose_d[:, 2]))
+    )
+    f, fd = record["force_normal"], record["force_desired"]
+    grasp = record["in_grasp"]
+    contact = record["in_contact"]
+    ferr = np.where(grasp, np.abs(f - fd), 0.0)
+    N = f.shape[1]
+    established = [
+        float(t[np.argmax(grasp[:, i])]) if grasp[:, i].any() else None for i in range(N)
+    ]
+    lost = []
+    for i in range(N):
+        if established[i] is None:
+            continue
+        after = grasp[:, i] & ~contact[:, i]
+        if after.any():
+            lost.append({"tip": i + 1, "t": float(t[np.argmax(after)])})
+    late = t >= t[-1] - settle_time
+    settled = {}
+    for i in holding:
+        rel = np.abs(f[late, i] - fd[late, i]) / np.maximum(fd[late, i], 1e-12)
+        settled[str(i + 1)] = float(rel.max()) if rel.size else math.nan
+    eo = record["e_o"]
+    eo_pos = np.nan_to_num(np.linalg.norm(eo[:, :, :2], axis=2))
+    eo_ang = np.nan_to_num(np.abs(eo[:, :, 2]))
+    return {
+        "controller": controller,
+        "scenario": scenario,
+        "duration_s": float(t[-1] + dt),
+        "dt_s": dt,
+        "steps": int(t.size),
+        "wall_time_s": float(record.summary.get("wall_time_s", math.nan)),
+        "tick_time_us": _stats_us(record["tick_time"]),
+        "plant_step_time_us": _stats_us(record["plant_time"]),
+        "object_position_error_max_m": float(pos_err.max()),
+        "object_orientation_error_max_rad": float(ang_err.max()),
+        "object_position_error_final_m": float(pos_err[-1]),
+        "force_error_max_N": float(ferr.max()),
+        "force_error_settled_rel": settled,
+        "settle_window_s": settle_time,
+        "contacts_established_s": {str(i + 1): established[i] for i in range(N)},
+        "contacts_lost": len(lost),
+        "contact_losses": lost,
+        "object_dropped": bool(pos_err.max() > drop_distance),
+        "closure_error_max_m": [float(v) for v in eo_pos.max(axis=0)],
+        "closure_error_max_rad": [float(v) for v in eo_ang.max(axis=0)],
+        "friction_demand_max": float(record["friction_demand"].max()),
+        "slip_ticks": [int(v) for v in record["slipping"].sum(axis=0)],
+    }
