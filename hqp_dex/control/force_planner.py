@@ -65,23 +65,22 @@ def plan_holding_forces(
         f_min: Lower bound of the planned normal forces [N].
     """
     h = points.shape[0]
-    A = np.zeros((3, 2 * h))
-    for i in range(h):
-        n = normals[i]
-        t = np.array([-n[1], n[0]])
-        r = points[i] - origin
-        for k, d in enumerate((-n, t)):
-            A[:2, 2 * i + k] = d
-            A[2, 2 * i + k] = r[0] * d[1] - r[1] * d[0]
+    r = points - origin
+    dirs = np.empty((h, 2, 2))  # per tip: the inward normal and the tangent
+    dirs[:, 0] = -normals
+    dirs[:, 1, 0] = -normals[:, 1]
+    dirs[:, 1, 1] = normals[:, 0]
+    A = np.empty((3, 2 * h))
+    A[:2] = dirs.reshape(2 * h, 2).T
+    A[2] = (r[:, None, 0] * dirs[:, :, 1] - r[:, None, 1] * dirs[:, :, 0]).ravel()
     x_ref = np.zeros(2 * h)
     x_ref[0::2] = nominal
     b = -np.array([external_force[0], external_force[1], external_moment])
-    r = b - A @ x_ref
-    AAt = A @ A.T
+    res = b - A @ x_ref
     try:  # minimal-norm correction; A has full row rank unless the holders are degenerate
-        x = x_ref + A.T @ np.linalg.solve(AAt, r)
+        x = x_ref + A.T @ np.linalg.solve(A @ A.T, res)
     except np.linalg.LinAlgError:
-        x = x_ref + np.linalg.lstsq(A, r, rcond=None)[0]
+        x = x_ref + np.linalg.lstsq(A, res, rcond=None)[0]
     fn = np.maximum(x[0::2], f_min)
     x[0::2] = fn
     ft = x[1::2]
