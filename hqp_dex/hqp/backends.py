@@ -18,6 +18,7 @@ unregularised problem.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from typing import Any, NamedTuple, Protocol
 
@@ -41,10 +42,10 @@ __all__ = [
 #: Accuracy settings given to each qpsolvers backend unless overridden (their defaults,
 #: around 1e-6 or 1e-8, are too loose for a cascade whose levels inherit each other's error).
 QPSOLVERS_SETTINGS: dict[str, dict[str, Any]] = {
-    "clarabel": {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11},
-    "piqp": {"eps_abs": 1e-11, "eps_rel": 1e-11},
-    "proxqp": {"eps_abs": 1e-11, "eps_rel": 0.0},
-    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 200000, "polish": True},
+    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+    "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 200000, "polishing": True},
     "daqp": {},
     "quadprog": {},
 }
@@ -199,9 +200,11 @@ class QpsolversBackend:
         prev = self._last.get(key)
         init = prev if prev is not None and prev.shape == qp.g.shape else y0
         try:
-            sol = self._qpsolvers.solve_problem(
-                problem, solver=self.name, initvals=init, **self._settings
-            )
+            with warnings.catch_warnings():  # conversion and status notices: not actionable
+                warnings.simplefilter("ignore")
+                sol = self._qpsolvers.solve_problem(
+                    problem, solver=self.name, initvals=init, **self._settings
+                )
         except Exception as exc:  # a backend failure is reported, the cascade falls back
             return BackendResult(None, None, 0, False, f"{type(exc).__name__}: {exc}")
         y = sol.x

@@ -14,16 +14,20 @@ each level's rows are made soft in turn, their violation minimised, then frozen.
 1. *Rows are normalised.* DAQP scales every constraint row to unit norm, so a level minimises
    ``sum_i (w_i / ||c_i||)^2``, the violations measured in normalised rows, instead of
    ``||A x - b||^2 + ||w||^2``. When a level's rows conflict and their norms differ the
-   compromise differs; DAQP's result is then this package's solution of the *row-normalised*
-   hierarchy. When every level is met, or conflicting rows have equal norms, the two coincide.
+   compromise differs (rows ``x_0 = 0`` and ``2 x_0 = 2``: DAQP gives ``x_0 = 0.5``, this
+   package ``0.8``); DAQP's result is then this package's solution of the *row-normalised*
+   hierarchy. When every level is met, or conflicting rows have equal norms, the two agree.
 2. *Soft penalty, not exact slacks.* The violation of a level is found with a penalty
-   (``rho_soft = 1e-8`` in DAQP's hierarchical loop), so levels are optimal to about
-   ``1e-8`` relative, not to rounding error.
-3. *Levels with more independent equality rows than free directions, or with dependent
-   equality rows* (``blower = bupper``, held as equalities from the start) are rejected by
-   DAQP (exit flag ``-6``, overdetermined working set): a least-squares level (a task that
-   cannot be met) is not supported as an equality level. The solver then falls back to the
-   cascade and the solution says so (``fallback=True``).
+   (``rho_soft = 1e-8`` in DAQP's hierarchical loop), so levels are optimal only to about
+   ``1e-6`` to ``1e-5`` in ``x`` on well-conditioned problems (more on ill-conditioned ones),
+   not to rounding error.
+3. *The first level cannot be overdetermined.* Its equality rows (``blower = bupper``) are in
+   the initial working set; more of them than variables, or dependent ones with conflicting
+   targets, make DAQP stop with exit flag ``-6`` (overdetermined initial working set). Lower
+   levels may conflict (they are made soft first). On that failure the solver falls back to
+   its own path and the solution says so (``fallback=True`` in the level records).
+4. Levels after the one that uses the last free direction are not looked at (they are
+   determined); their residuals are what the solution gives them, as in this package.
 
 Rows with both bounds infinite are dropped; infinite bounds are passed as ``+-1e30``, DAQP's
 infinity.
