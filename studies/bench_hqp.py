@@ -11,10 +11,12 @@ obstacles), then five equality tasks of ``3n/10, 3n/10, n/5, n/5, 3n/20`` rows (
 * ``tight``: limits scaled so that many are;
 * ``eq``: the five equality tasks alone (the equality fast path against the analytical law).
 
-Every method solves the same problems. Timings are interleaved (each repeat visits the
-problems in turn and, for each, the methods in a shuffled order) so that the noise of a shared
-machine affects every method alike; medians and 99th percentiles are reported, in microseconds
-per hierarchy, with the ratio of each median to the fastest one of its group. ``max |dx|`` is
+Every method solves the same problems, side by side in one run: in every round each hierarchy
+is visited in turn and, for each, the methods take turns in a shuffled order, each solving it
+``--block`` times in a row (so that one method's cache footprint does not land on the next
+one's first solve only), so that the noise of a shared machine affects every method alike.
+Medians and 99th percentiles are reported, in microseconds per hierarchy, with the ratio of
+each median to the fastest one of its group. ``max |dx|`` is
 the largest deviation of a method's ``x`` from the default solver's (a correctness sanity
 check: DAQP's hierarchical mode weighs rows differently, see hqp_dex.hqp.daqp_backend).
 
@@ -25,7 +27,7 @@ solved in order by one warm-started solver, as in the control loop.
 Usage::
 
     python studies/bench_hqp.py                      # n = 20, 40, 80; writes studies/results/
-    python studies/bench_hqp.py --sizes 20 --problems 30 --repeats 20 --out /tmp/bench.csv
+    python studies/bench_hqp.py --sizes 20 --problems 30 --rounds 5 --block 5 --out bench.csv
 """
 
 from __future__ import annotations
@@ -126,6 +128,8 @@ def methods_for(n: int, regime: str, installed: Sequence[str]) -> dict[str, Call
                 out[f"qp/{b}"] = solver(strategy="qp", solver=b)
     if "daqp-hierarchical" in installed:
         out["daqp-hierarchical"] = solver(solver="daqp-hierarchical")
+        if regime != "eq":
+            out["auto+daqp-guess"] = solver(daqp_guess=True)
     return out
 
 
@@ -138,12 +142,14 @@ def run_group(
     regime: str,
     *,
     problems: int,
-    repeats: int,
+    rounds: int,
+    block: int,
     seed: int,
     skip: Sequence[str],
     progress: tqdm,
 ) -> list[Result]:
-    """Time every method on ``problems`` hierarchies, ``repeats`` times each, interleaved."""
+    """Time every method on ``problems`` hierarchies, interleaved (see the module docstring):
+    ``rounds * block`` samples per hierarchy and method (``rounds`` for the ticks)."""
     rng = np.random.default_rng([seed, n, REGIMES.index(regime)])
     shuffle = random.Random(seed)
     installed = available_solvers()
@@ -164,29 +170,32 @@ def run_group(
     max_dx = dict.fromkeys(factories, 0.0)
     paths: dict[str, dict[str, int]] = {k: {} for k in factories}
     names = list(factories)
-    if regime == "ticks":
-        # one warm solver per method, the sequence solved in order, repeated
-        for _ in range(repeats):
-            solves = {k: factories[k]() for k in names}
-            for i, levels in enumerate(hierarchies):
+
+    def timed(k: str, solve: Solve, i: int) -> None:
+        t0 = time.perf_counter_ns()
+        x = solve(hierarchies[i])
+        samples[k].append((time.perf_counter_ns() - t0) * 1e-3)
+        max_dx[k] = max(max_dx[k], float(np.max(np.abs(x - reference[i]))))
+
+    for _ in range(rounds):
+        shuffle.shuffle(names)
+        if regime == "ticks":
+            # the control loop: one warm solver per method runs the whole sequence of ticks;
+            # the methods take turns, in a new order every round
+            for k in names:
+                solve = factories[k]()
+                for i in range(len(hierarchies)):
+                    timed(k, solve, i)
+        else:
+            # cold solvers; each method solves each hierarchy `block` times in a row, the
+            # methods taking turns on every hierarchy, in a new order every hierarchy
+            for i in range(len(hierarchies)):
                 shuffle.shuffle(names)
                 for k in names:
-                    t0 = time.perf_counter_ns()
-                    x = solves[k](levels)
-                    samples[k].append((time.perf_counter_ns() - t0) * 1e-3)
-                    max_dx[k] = max(max_dx[k], float(np.max(np.abs(x - reference[i]))))
-            progress.update(1)
-    else:
-        solves_per_problem = [{k: factories[k]() for k in names} for _ in hierarchies]
-        for _ in range(repeats):
-            for i, levels in enumerate(hierarchies):
-                shuffle.shuffle(names)
-                for k in names:
-                    t0 = time.perf_counter_ns()
-                    x = solves_per_problem[i][k](levels)
-                    samples[k].append((time.perf_counter_ns() - t0) * 1e-3)
-                    max_dx[k] = max(max_dx[k], float(np.max(np.abs(x - reference[i]))))
-            progress.update(1)
+                    solve = factories[k]()
+                    for _ in range(block):
+                        timed(k, solve, i)
+        progress.update(1)
     for k in ("auto", "cascade/proxsuite"):
         if k in paths:
             strategy = "auto" if k == "auto" else "cascade"
@@ -232,7 +241,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[20, 40, 80])
     parser.add_argument("--regimes", nargs="+", default=list(REGIMES), choices=REGIMES)
     parser.add_argument("--problems", type=int, default=40, help="hierarchies per group")
-    parser.add_argument("--repeats", type=int, default=15, help="timed solves per hierarchy")
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds")
+    parser.add_argument(
+        "--block", type=int, default=5, help="consecutive timed solves per method and hierarchy"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--skip", nargs="*", default=[], help="methods to leave out (e.g. qp/osqp)")
     parser.add_argument(
@@ -245,14 +257,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.simplefilter("ignore")  # backends' conversion warnings are not the point here
     groups = [(n, reg) for n in args.sizes for reg in args.regimes]
     results: list[Result] = []
-    with tqdm(total=len(groups) * args.repeats, desc="hierarchies", unit="round") as bar:
+    with tqdm(total=len(groups) * args.rounds, desc="groups x rounds", unit="round") as bar:
         for n, regime in groups:
             bar.set_postfix_str(f"n={n} {regime}")
             results += run_group(
                 n,
                 regime,
                 problems=args.problems,
-                repeats=args.repeats,
+                rounds=args.rounds,
+                block=args.block,
                 seed=args.seed,
                 skip=args.skip,
                 progress=bar,

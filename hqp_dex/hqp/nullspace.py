@@ -75,7 +75,7 @@ def solve_stacked(
     S: FloatArray,
     t: FloatArray,
     ends: Sequence[int],
-    row_tol2: FloatArray,
+    row_tol2: FloatArray | float,
 ) -> StackedFactor | None:
     """Lexicographic least-squares solution of the stacked groups of rows ``S x = t``.
 
@@ -84,13 +84,13 @@ def solve_stacked(
             overwritten).
         t: Stacked targets, shape ``(M,)``.
         ends: End row (exclusive) of each priority group, increasing, last one ``M``.
-        row_tol2: Per-row squared tolerance, shape ``(M,)``: a row whose component
-            orthogonal to all rows before it has squared norm ``<= row_tol2`` counts as
-            dependent.
+        row_tol2: Squared tolerance, per row (shape ``(M,)``) or one for all rows: a row
+            whose component orthogonal to all rows before it has squared norm
+            ``<= row_tol2`` counts as dependent.
 
     Returns:
         The factor and solution, or ``None`` when a row (among the first ``min(n, M)``) is
-        dependent on the rows before it.
+        dependent on the rows before it (or the solution is not finite).
     """
     rows, n = S.shape
     if rows == 0:
@@ -99,7 +99,8 @@ def solve_stacked(
     qr, tau, _, _ = _geqrf(S.T, overwrite_a=1)
     kmax = min(n, rows)
     d = qr.diagonal()[:kmax]
-    if (d * d <= row_tol2[:kmax]).any():
+    tol2 = row_tol2 if isinstance(row_tol2, float) else row_tol2[:kmax]
+    if (d * d <= tol2).any():
         return None
     y = np.zeros(n)
     if rows <= n:
@@ -125,6 +126,8 @@ def solve_stacked(
             y[start:] = _gels(B, rhs)[1][: n - start]
             exact_rows = start
     x = _ormqr("L", "N", qr[:, :kmax], tau, y[:, None].copy(), max(1, n))[0][:, 0]
+    if not np.isfinite(x).all():  # overflow on extreme data: never pass a NaN on
+        return None
     return StackedFactor(x, y, qr, tau, kmax, exact_rows)
 
 

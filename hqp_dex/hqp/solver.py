@@ -92,6 +92,10 @@ class HierarchicalSolver:
             solution; this forces the cascade path.
         warm_start: Warm-start from the previous solve (active sets, QP objects). Warm starts
             change the work done, never the result.
+        daqp_guess: Take the active set of the stacked path from DAQP's hierarchical mode
+            (fast, compiled) before verifying it, and correcting it if needed, with this
+            package's exact KKT conditions: the semantics stay this package's, DAQP only
+            speeds up the search when many limits bind (requires daqp).
 
     Raises:
         UnknownSolverError: ``solver`` (or a fallback) is not installed; lists those that are.
@@ -112,6 +116,7 @@ class HierarchicalSolver:
         satisfied_tol: float = 1e-8,
         keep_problems: bool = False,
         warm_start: bool = True,
+        daqp_guess: bool = False,
     ) -> None:
         if int(n) != n or n < 1:
             raise ValueError(f"n should be a positive integer but got {n!r}")
@@ -130,6 +135,11 @@ class HierarchicalSolver:
         self.warm_start = warm_start
         self.satisfied_tol = satisfied_tol
         self._daqp: DaqpHierarchical | None = None
+        self._guesser: DaqpHierarchical | None = None
+        if daqp_guess:
+            if not daqp_available():
+                raise UnknownSolverError("daqp-hierarchical", valid)
+            self._guesser = DaqpHierarchical(self.n)
         if solver == "daqp-hierarchical":
             self._daqp = DaqpHierarchical(self.n, solver_settings)
             primary = "proxsuite"
@@ -208,7 +218,9 @@ class HierarchicalSolver:
                 )
             fallback = True
         if self.strategy == "auto" and not self.keep_problems and self._undamped(levels):
-            st = self._stacked.solve(levels, warm=self.warm_start)
+            guesser = self._guesser
+            guess = (lambda: guesser.solve(levels).x) if guesser is not None else None
+            st = self._stacked.solve(levels, warm=self.warm_start, guess=guess)
             if st is not None:
                 dt = _perf() - t0
                 path = "stacked-active-set" if any(lv.p for lv in levels) else "equality"

@@ -32,7 +32,7 @@ level left with a non-zero slack, iteration limit): the cascade then solves the 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -68,7 +68,6 @@ class _Evaluation(NamedTuple):
 
     x: FloatArray
     factor: StackedFactor | None
-    row_norms2: FloatArray  # squared norms of the stacked rows
     w_start: int  # stacked position of the first held row (M when none)
     w_rows: list[int]  # global inequality rows held, in stacked order
     w_up: list[bool]  # held at the upper bound?
@@ -80,13 +79,17 @@ class _Data:
     """Per-solve data: every inequality row of every level in one matrix (so that a ratio
     test is one product); row norms and the like computed on first use."""
 
-    __slots__ = ("C", "_C_rn", "_free", "level_of", "lo", "n_ineq", "up")
+    __slots__ = (
+        "C", "_C_rn", "_C_rn_list", "_bounds", "_free", "level_of", "lo", "n_ineq", "up",
+    )  # fmt: skip
 
     def __init__(self, levels: Sequence[Level]) -> None:
         ineq = [k for k, lv in enumerate(levels) if lv.p]
         self.n_ineq = len(ineq)
         self._C_rn: FloatArray | None = None
         self._free: list[bool] | None = None
+        self._bounds: tuple[list[float], list[float]] | None = None
+        self._C_rn_list: list[float] | None = None
         if len(ineq) == 1:
             lv = levels[ineq[0]]
             self.C, self.lo, self.up = lv.C, lv.lower, lv.upper
@@ -105,11 +108,25 @@ class _Data:
         return self._C_rn
 
     @property
+    def C_rn_list(self) -> list[float]:
+        """Norms of the inequality rows, as a list."""
+        if self._C_rn_list is None:
+            self._C_rn_list = self.C_rn.tolist()
+        return self._C_rn_list
+
+    @property
     def free(self) -> list[bool]:
         """Rows with ``lower = upper`` (equalities written as two bounds)."""
         if self._free is None:
             self._free = (self.lo == self.up).tolist()
         return self._free
+
+    @property
+    def bounds(self) -> tuple[list[float], list[float]]:
+        """Lower and upper bounds as Python lists (for per-row look-ups)."""
+        if self._bounds is None:
+            self._bounds = (self.lo.tolist(), self.up.tolist())
+        return self._bounds
 
     def zero_ok(self) -> bool:
         """Whether ``x = 0`` satisfies every inequality row."""
@@ -151,9 +168,26 @@ class StackedActiveSet:
         self._signature = ()
         self._x_prev = None
 
-    def solve(self, levels: Sequence[Level], *, warm: bool = True) -> StackedOutcome | None:
+    def solve(
+        self,
+        levels: Sequence[Level],
+        *,
+        warm: bool = True,
+        guess: Callable[[], FloatArray | None] | None = None,
+        guess_tol: float = 1e-6,
+    ) -> StackedOutcome | None:
         """Exact solution of ``levels`` if every inequality row can hold at it, else ``None``
-        (also ``None`` when the stacked rows are dependent)."""
+        (also ``None`` when the stacked rows are dependent).
+
+        Args:
+            levels: The hierarchy.
+            warm: Start from the working set of the previous call (same sizes).
+            guess: Called, when the warm (or empty) working set does not verify, for an
+                approximate solution (e.g. DAQP's hierarchical mode): the working set then
+                starts from the inequality rows within ``guess_tol`` (relative) of a bound
+                there. The result does not depend on it.
+            guess_tol: Relative activity tolerance for ``guess``.
+        """
         signature = tuple((lv.m, lv.p) for lv in levels)
         data = _Data(levels)
         rows: list[int] = []
@@ -163,19 +197,53 @@ class StackedActiveSet:
         # 1. the warm (or empty) working set, as it is
         ev = self._evaluate(levels, data, rows, ups)
         iterations = 1
-        if ev is not None and self._feasible(data, ev.x, rows) and self._wrong(levels, ev) == -1:
+        feasible = ev is not None and self._feasible(data, ev.x, rows)
+        if feasible and ev is not None and self._wrong(levels, data, ev) == -1:
             return self._done(signature, levels, data, ev, iterations)
         if not data.n_ineq:
             return None  # equality only: dependent rows, the cascade handles them
-        # 2. primal active set from a feasible point
-        x = np.zeros(self.n)
-        if not data.zero_ok():
-            prev = self._x_prev if warm else None
-            if prev is None or prev.shape != x.shape or not self._feasible(data, prev, []):
-                return None
-            x = prev.copy()
-        if rows:
-            rows, ups, ev = [], [], None
+        # 1b. the working set of an approximate solution, as it is
+        x_guess = guess() if guess is not None else None
+        if x_guess is not None:
+            cx = data.C @ x_guess
+            fin_up, fin_lo = np.isfinite(data.up), np.isfinite(data.lo)
+            up_f, lo_f = np.where(fin_up, data.up, 0.0), np.where(fin_lo, data.lo, 0.0)
+            near_up = fin_up & (np.abs(cx - up_f) <= guess_tol * (1.0 + np.abs(up_f)))
+            near_lo = fin_lo & ~near_up & (np.abs(cx - lo_f) <= guess_tol * (1.0 + np.abs(lo_f)))
+            g_rows = np.flatnonzero(near_up | near_lo).tolist()
+            g_ups = near_up[g_rows].tolist()
+            for _ in range(3):  # the guess, plus the rows it misses (up to twice)
+                if g_rows == rows and g_ups == ups:
+                    break
+                g_ev = self._evaluate(levels, data, g_rows, g_ups)
+                iterations += 1
+                if g_ev is None:
+                    break
+                if self._feasible(data, g_ev.x, g_rows):
+                    if self._wrong(levels, data, g_ev) == -1:
+                        return self._done(signature, levels, data, g_ev, iterations)
+                    rows, ups, ev, feasible = g_rows, g_ups, g_ev, True
+                    break
+                cx = data.C @ g_ev.x
+                above = cx > data.up + self.feas_tol
+                below = cx < data.lo - self.feas_tol
+                above[g_rows] = below[g_rows] = False
+                new = np.flatnonzero(above | below).tolist()
+                g_rows = g_rows + new
+                g_ups = g_ups + above[new].tolist()
+        # 2. primal active set from a feasible point: that solution if it was feasible (its
+        # working set is active there), else x = 0 or the previous solution, from scratch
+        if feasible and ev is not None:
+            x = ev.x
+        else:
+            x = np.zeros(self.n)
+            if not data.zero_ok():
+                prev = self._x_prev if warm else None
+                if prev is None or prev.shape != x.shape or not self._feasible(data, prev, []):
+                    return None
+                x = prev.copy()
+            if rows:
+                rows, ups, ev = [], [], None
         cx = (data.C @ x).tolist()
         for _ in range(self.max_iter):
             if ev is None:
@@ -194,7 +262,7 @@ class StackedActiveSet:
                 continue
             x = ev.x
             cx = (data.C @ x).tolist()
-            j = self._wrong(levels, ev)
+            j = self._wrong(levels, data, ev)
             if j == -1:
                 return self._done(signature, levels, data, ev, iterations)
             if j < 0:
@@ -234,32 +302,38 @@ class StackedActiveSet:
                 ends.append(pos)
             if rows and k in by_level:
                 held = by_level[k]
-                idx = np.array([rows[i] for i in held], dtype=np.intp)
-                up = np.array([ups[i] for i in held], dtype=bool)
+                idx = [rows[i] for i in held]
+                up = [ups[i] for i in held]
+                lo_b, up_b = data.bounds
                 blocks.append(data.C[idx])
-                targets.append(np.where(up, data.up[idx], data.lo[idx]))
+                targets.append(
+                    np.array([up_b[r] if u else lo_b[r] for r, u in zip(idx, up, strict=True)])
+                )
                 if w_start < 0:
                     w_start = pos
-                order += idx.tolist()
-                order_up += up.tolist()
-                pos += idx.size
+                order += idx
+                order_up += up
+                pos += len(idx)
                 ends.append(pos)
                 w_end = pos
         if w_start < 0:
             w_start = pos
         checks = [(k, s) for k, s in starts if s > w_start]
         if not pos:
-            return _Evaluation(np.zeros(self.n), None, np.zeros(0), 0, [], [], [], checks)
+            return _Evaluation(np.zeros(self.n), None, 0, [], [], [], checks)
         S = np.concatenate(blocks) if len(blocks) > 1 else blocks[0].copy()
         t = np.concatenate(targets) if len(targets) > 1 else targets[0]
-        rn2 = np.einsum("ij,ij->i", S, S)
-        f = solve_stacked(S, t, ends, (self.rank_tol * self.rank_tol) * rn2)
+        # one tolerance for all rows, relative to the whole stack (||S||_F^2 = sum of the
+        # rows' squared norms): a row counts as dependent when its component orthogonal to
+        # the rows above is below rank_tol times the stack's norm
+        flat = S.ravel()
+        f = solve_stacked(S, t, ends, self.rank_tol * self.rank_tol * float(flat @ flat))
         if f is None:
             return None
         if w_end > f.exact_rows and self._spill(data, f.x, order, order_up):
             return None  # held rows beyond the exactly-met part are not at their bound
         free = [data.free[r] for r in order]
-        return _Evaluation(f.x, f, rn2, w_start, order, order_up, free, checks)
+        return _Evaluation(f.x, f, w_start, order, order_up, free, checks)
 
     def _spill(self, data: _Data, x: FloatArray, rows: list[int], ups: list[bool]) -> bool:
         """Whether some held row is not at its bound (it fell in the least-squares part)."""
@@ -284,7 +358,8 @@ class StackedActiveSet:
         ``(alpha, blocking row or -1, blocked at its upper bound)``."""
         dc = (data.C @ step).tolist()
         eps = 1e-13 * float(np.sqrt(step @ step))
-        lo, up, rn = data.lo.tolist(), data.up.tolist(), data.C_rn.tolist()
+        lo, up = data.bounds
+        rn = data.C_rn_list
         held = set(rows)
         best, block, at_up = 1.0, -1, False
         for i, (c, d) in enumerate(zip(cx, dc, strict=True)):
@@ -299,7 +374,7 @@ class StackedActiveSet:
                     best, block, at_up = a, i, False
         return max(best, 0.0), block, at_up
 
-    def _wrong(self, levels: Sequence[Level], ev: _Evaluation) -> int:
+    def _wrong(self, levels: Sequence[Level], data: _Data, ev: _Evaluation) -> int:
         """Position, in ``ev.w_rows``, of the held row whose multiplier has the most wrong
         sign; ``-1`` if every multiplier has the right sign, ``-2`` if they cannot be checked
         (the level to check lies below more than ``n`` stacked rows)."""
@@ -309,17 +384,34 @@ class StackedActiveSet:
         x = ev.x
         # the gradient to check: the level that overflows the free directions (every level
         # before it is met exactly), or x itself for the minimal-norm stage
+        # (groups inside the exactly-met rows have zero residual by construction: only the
+        # group met in least squares, the one starting at exact_rows, can have one)
         col: FloatArray | None = None
         upto = 0
         n_rows = f.qr.shape[1]
         for k, start in ev.checks:
+            if start < f.exact_rows:
+                continue
+            if start > f.exact_rows:
+                break
             lv = levels[k]
             r = lv.A @ x - lv.b
             if float(abs(r).max()) > self.feas_tol:
-                if start > f.kmax:
-                    return -2
                 col, upto = lv.A.T @ r, start
-                break
+            break
+        if col is None and f.exact_rows < n_rows:
+            # met by accident, or the least-squares group is a held one: check the first
+            # level below it that is not met (its multipliers may not be unique)
+            for k, start in ev.checks:
+                if start <= f.exact_rows:
+                    continue
+                lv = levels[k]
+                r = lv.A @ x - lv.b
+                if float(abs(r).max()) > self.feas_tol:
+                    if start > f.kmax:
+                        return -2
+                    col, upto = lv.A.T @ r, start
+                    break
         if col is None:
             if n_rows > self.n:
                 return -1  # every level met, no direction left: x is determined
@@ -327,7 +419,7 @@ class StackedActiveSet:
         scale = max(float(np.sqrt(col @ col)), 1.0)
         c = coefficients(f, col[:, None], [upto])[0]
         seg = slice(ev.w_start, ev.w_start + len(ev.w_rows))
-        v = (c[seg] * np.sqrt(ev.row_norms2[seg]) / scale).tolist()
+        v = (c[seg] * data.C_rn[ev.w_rows] / scale).tolist()
         worst, worst_v = -1, self.mu_tol
         for j, (vj, up, free) in enumerate(zip(v, ev.w_up, ev.w_free, strict=True)):
             bad = vj if up else -vj  # > 0: wrong sign

@@ -109,3 +109,17 @@ def test_daqp_records() -> None:
     np.testing.assert_allclose(sol.x, [1.0, 1.0], atol=DAQP_ATOL)
     assert all(r.strategy == "daqp-hierarchical" and r.backend == "daqp" for r in sol.records)
     assert not sol.exact  # a penalty method: not KKT-verified
+
+
+@pytest.mark.parametrize("scale", [0.8, 0.25])
+def test_daqp_guess_keeps_this_package_semantics(scale: float) -> None:
+    """``daqp_guess=True`` only seeds the active set: the result is this package's exact
+    solution (not DAQP's normalised one), whatever the guess."""
+    rng = np.random.default_rng(12)
+    n = 20
+    for _ in range(15):
+        levels = _case_study(rng, n, scale)
+        guessed = HierarchicalSolver(n, daqp_guess=True, warm_start=False).solve(levels)
+        plain = HierarchicalSolver(n, warm_start=False).solve(levels)
+        np.testing.assert_allclose(guessed.x, plain.x, rtol=0, atol=1e-12)
+        assert guessed.exact
