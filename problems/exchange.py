@@ -7,6 +7,7 @@ fingers with their contact types, and the grasp with all four tips in contact (s
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -430,25 +431,12 @@ def _build_surface(data: ScenarioData) -> Surface:
 def controller_config(sc: ExchangeScenario) -> ControllerConfig:
     """The two-stage controller's parameters of the scenario (``[controller]``)."""
     c = sc.data.values["controller"]
-    return ControllerConfig(
-        clik_gain=c["clik_gain"],
-        weight_active=c["weight_active"],
-        weight_passive=c["weight_passive"],
-        approach_gain=c["approach_gain"],
-        approach_speed=c["approach_speed"],
-        contact_threshold=c["contact_threshold"],
-        approach_depth=c["approach_depth"],
-        contact_speed=c["contact_speed"],
-        min_force=c["min_force"],
-        gains=ForcePositionGains(
-            k_P=c["k_P"],
-            k_F=c["k_F"],
-            k_I=c["k_I"],
-            k_d=c["k_d"],
-            trunk_kp=c["trunk_kp"],
-            trunk_kd=c["trunk_kd"],
-        ),
-    )
+    gains = {f.name: c[f.name] for f in dataclasses.fields(ForcePositionGains) if f.name in c}
+    top = {f.name: c[f.name] for f in dataclasses.fields(ControllerConfig) if f.name in c}
+    unused = sorted(set(c) - set(gains) - set(top))
+    if unused:  # a schema field the controller does not know: a bug, not a user error
+        raise ScenarioError(f"controller.{unused[0]}", "not a controller parameter", sc.data.source)
+    return ControllerConfig(**top, gains=ForcePositionGains(**gains))
 
 
 def build_controller(sc: ExchangeScenario) -> TwoStageController:

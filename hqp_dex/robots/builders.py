@@ -168,17 +168,7 @@ def build_planar_grippers(
 
 
 def _add_rz(model: pin.Model, parent: int, placement: pin.SE3, name: str, limit: float) -> int:
-    jid = model.addJoint(
-        parent,
-        pin.JointModelRZ(),
-        placement,
-        name,
-        np.array([1e3]),
-        np.array([1e3]),
-        np.array([-limit]),
-        np.array([limit]),
-    )
-    return int(jid)
+    return _add_revolute(model, parent, placement, name, "z", limit)
 
 
 def _check_links(name: str, lengths: Sequence[float], masses: Sequence[float]) -> None:

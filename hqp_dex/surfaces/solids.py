@@ -26,6 +26,12 @@ from hqp_dex.surfaces.surface import Surface
 __all__ = ["Ellipsoid", "Sphere", "Superquadric"]
 
 _HALF_PI = 0.5 * math.pi
+# longitude u periodic, latitude v in the open interval (-pi/2, pi/2)
+_LONLAT: dict[str, Any] = {
+    "periods": (2.0 * math.pi, None),
+    "lower": (-math.inf, -_HALF_PI),
+    "upper": (math.inf, _HALF_PI),
+}
 _DOMAIN = "u any real number (periodic, period 2 pi) and v in (-pi/2, pi/2) (poles excluded)"
 
 
@@ -52,14 +58,7 @@ class Ellipsoid(Surface):
     ) -> None:
         _positive(name, a=a, b=b, c=c)
         self.a, self.b, self.c = float(a), float(b), float(c)
-        super().__init__(
-            SPATIAL,
-            name,
-            periods=(2.0 * math.pi, None),
-            lower=(-math.inf, -_HALF_PI),
-            upper=(math.inf, _HALF_PI),
-            singular_margin=singular_margin,
-        )
+        super().__init__(SPATIAL, name, **_LONLAT, singular_margin=singular_margin)
 
     def chart_expression(self, xi: Any) -> Any:
         u, v = xi[0], xi[1]
@@ -125,14 +124,7 @@ class Superquadric(Surface):
                 )
         self.a, self.b, self.c = float(a), float(b), float(c)
         self.eps1, self.eps2 = float(eps1), float(eps2)
-        super().__init__(
-            SPATIAL,
-            name,
-            periods=(2.0 * math.pi, None),
-            lower=(-math.inf, -_HALF_PI),
-            upper=(math.inf, _HALF_PI),
-            singular_margin=singular_margin,
-        )
+        super().__init__(SPATIAL, name, **_LONLAT, singular_margin=singular_margin)
 
     def implicit(self, p: Any) -> Any:
         """Implicit function ``F(p)`` (1 on the surface, < 1 inside); CasADi expression."""
