@@ -21,8 +21,9 @@ the largest deviation of a method's ``x`` from the default solver's (a correctne
 check: DAQP's hierarchical mode weighs rows differently, see hqp_dex.hqp.daqp_backend).
 
 Solvers are cold (``warm_start=False``) in the random regimes: each hierarchy is independent.
-The ``ticks`` regime is a sequence of slowly varying hierarchies (a random walk on the data),
-solved in order by one warm-started solver, as in the control loop.
+The ``ticks`` regime is a sequence of ``problems * block`` slowly varying hierarchies (a random
+walk on the data, limits as in ``active``), solved in order by one warm-started solver per
+method, as in the control loop; the methods take turns running the whole sequence.
 
 Usage::
 
@@ -156,7 +157,7 @@ def run_group(
     if regime == "ticks":
         _, data = case_study_hierarchy(rng, n, regime)
         hierarchies = []
-        for _ in range(problems):
+        for _ in range(problems * block):  # as many samples per round as the other regimes
             for key, value in data.items():
                 data[key] = value + 0.01 * np.abs(value).mean() * rng.standard_normal(value.shape)
             data["xdot_max"] = np.abs(data["xdot_max"])
@@ -240,10 +241,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[20, 40, 80])
     parser.add_argument("--regimes", nargs="+", default=list(REGIMES), choices=REGIMES)
-    parser.add_argument("--problems", type=int, default=40, help="hierarchies per group")
-    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds")
+    parser.add_argument("--problems", type=int, default=20, help="hierarchies per group")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds")
     parser.add_argument(
-        "--block", type=int, default=5, help="consecutive timed solves per method and hierarchy"
+        "--block", type=int, default=3, help="consecutive timed solves per method and hierarchy"
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--skip", nargs="*", default=[], help="methods to leave out (e.g. qp/osqp)")

@@ -105,6 +105,11 @@ class ProxsuiteBackend:
     Args:
         settings: ProxQP settings to set on every QP object (attribute names of
             ``proxsuite.proxqp.Settings``, e.g. ``{"eps_abs": 1e-10, "max_iter": 1000}``).
+
+    Attributes:
+        reused: Number of solves that updated an existing QP object (``update``, warm start
+            from its previous result).
+        created: Number of solves that set a new QP object up.
     """
 
     name = "proxsuite"
@@ -118,6 +123,8 @@ class ProxsuiteBackend:
         self._settings: dict[str, Any] = {"eps_abs": 1e-11, "eps_rel": 0.0, "max_iter": 10000}
         self._settings.update(settings or {})
         self._cache: dict[int, _ProxEntry] = {}
+        self.reused = 0  # solves that updated an existing QP object (same sizes)
+        self.created = 0  # solves that had to set a new QP object up
 
     def reset(self) -> None:
         self._cache.clear()
@@ -128,11 +135,13 @@ class ProxsuiteBackend:
         C, lo, up = (qp.C, qp.lower, qp.upper) if nin else (None, None, None)
         if entry is not None and entry.dims == (nv, nin):
             obj = entry.qp
+            self.reused += 1
             obj.settings.initial_guess = self._warm_prev
             obj.update(qp.H, qp.g, None, None, C, lo, up, update_preconditioner=True)
             obj.solve()
         else:
             obj = self._dense.QP(nv, 0, nin)
+            self.created += 1
             for k, v in self._settings.items():
                 setattr(obj.settings, k, v)
             obj.init(qp.H, qp.g, None, None, C, lo, up)

@@ -94,7 +94,8 @@ class LevelRecord(NamedTuple):
         fallback: Whether the primary backend failed and another one was used.
         exact: Whether the optimum was verified by its KKT conditions (else it is accurate to
             the backend's tolerance).
-        dof: Free directions left after the level.
+        dof: Free directions left after the level (``-1`` when the path does not track them:
+            DAQP's hierarchical mode).
     """
 
     strategy: str
@@ -245,11 +246,25 @@ class Cascade:
                     c0 = Cz @ z0
                     g0 = Gz @ z0
                     refined = refine_level(
-                        Az, e, lam2, Cz, cl, cu, Gz, gl, gu,
-                        c0 > cu + tol, c0 < cl - tol, g0 > gu + tol, g0 < gl - tol,
-                        tol_K=tol_K, tol_G=tol_G, feas_tol=tol, mu_tol=s.mu_tol,
+                        Az,
+                        e,
+                        lam2,
+                        Cz,
+                        cl,
+                        cu,
+                        Gz,
+                        gl,
+                        gu,
+                        c0 > cu + tol,
+                        c0 < cl - tol,
+                        g0 > gu + tol,
+                        g0 < gl - tol,
+                        tol_K=tol_K,
+                        tol_G=tol_G,
+                        feas_tol=tol,
+                        mu_tol=s.mu_tol,
                         max_iter=s.max_refine,
-                    )  # fmt: skip
+                    )
                     strategy = "active-set"
                     iters = refined.iterations if refined is not None else s.max_refine
                 if refined is None:
@@ -268,11 +283,25 @@ class Cascade:
                     td = 1e-8 * max(1.0, float(np.max(np.abs(hd)))) if hd.size else 0.0
                     c0 = Cz @ zq
                     refined = refine_level(
-                        Az, e, lam2, Cz, cl, cu, Gz, gl, gu,
-                        c0 > cu + tol, c0 < cl - tol, hd > td, hd < -td,
-                        tol_K=tol_K, tol_G=tol_G, feas_tol=tol, mu_tol=s.mu_tol,
+                        Az,
+                        e,
+                        lam2,
+                        Cz,
+                        cl,
+                        cu,
+                        Gz,
+                        gl,
+                        gu,
+                        c0 > cu + tol,
+                        c0 < cl - tol,
+                        hd > td,
+                        hd < -td,
+                        tol_K=tol_K,
+                        tol_G=tol_G,
+                        feas_tol=tol,
+                        mu_tol=s.mu_tol,
                         max_iter=s.max_refine,
-                    )  # fmt: skip
+                    )
                     if refined is None:
                         exact = False
                         z = zq
@@ -441,11 +470,25 @@ class Cascade:
         if s.strategy == "auto":
             g0 = -(Gz @ Ztx)
             refined = refine_level(
-                eye, -Ztx, 0.0, empty, np.zeros(0), np.zeros(0), Gz, gl, gu,
-                none, none, g0 > gu + s.feas_tol, g0 < gl - s.feas_tol,
-                tol_K=s.rank_tol, tol_G=tol_G, feas_tol=s.feas_tol, mu_tol=s.mu_tol,
+                eye,
+                -Ztx,
+                0.0,
+                empty,
+                np.zeros(0),
+                np.zeros(0),
+                Gz,
+                gl,
+                gu,
+                none,
+                none,
+                g0 > gu + s.feas_tol,
+                g0 < gl - s.feas_tol,
+                tol_K=s.rank_tol,
+                tol_G=tol_G,
+                feas_tol=s.feas_tol,
+                mu_tol=s.mu_tol,
                 max_iter=s.max_refine,
-            )  # fmt: skip
+            )
             iters = refined.iterations if refined is not None else s.max_refine
         if refined is None:
             if qp is None:
@@ -455,11 +498,25 @@ class Cascade:
             iters += qit
             td = 1e-8 * max(1.0, float(np.max(np.abs(duals)))) if duals.size else 0.0
             refined = refine_level(
-                eye, -Ztx, 0.0, empty, np.zeros(0), np.zeros(0), Gz, gl, gu,
-                none, none, duals > td, duals < -td,
-                tol_K=s.rank_tol, tol_G=tol_G, feas_tol=s.feas_tol, mu_tol=s.mu_tol,
+                eye,
+                -Ztx,
+                0.0,
+                empty,
+                np.zeros(0),
+                np.zeros(0),
+                Gz,
+                gl,
+                gu,
+                none,
+                none,
+                duals > td,
+                duals < -td,
+                tol_K=s.rank_tol,
+                tol_G=tol_G,
+                feas_tol=s.feas_tol,
+                mu_tol=s.mu_tol,
                 max_iter=s.max_refine,
-            )  # fmt: skip
+            )
             z = yq if refined is None else refined.z
             exact = refined is not None
         else:

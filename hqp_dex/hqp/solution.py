@@ -58,7 +58,7 @@ class LevelReport:
         strategy: How the level was solved (see :class:`~hqp_dex.hqp.cascade.LevelRecord`).
         fallback: Whether the primary backend failed on this level and another one was used.
         exact: Whether the level's optimum was verified by its KKT conditions.
-        dof: Free directions left after this level.
+        dof: Free directions left after this level (``-1``: not tracked by the path).
     """
 
     index: int

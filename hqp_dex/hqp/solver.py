@@ -9,9 +9,12 @@ Which path solves a hierarchy (all give the same ``x`` with zero damping; the so
 
 1. ``"equality"`` (no level has inequality rows) and ``"stacked-active-set"`` (inequalities
    that all hold at the solution): one orthogonal decomposition of the stacked rows
-   (:mod:`~hqp_dex.hqp.nullspace`), with the active inequality rows found by an active-set
-   iteration warm-started from the previous call (:mod:`~hqp_dex.hqp.stacked_active_set`).
-   Used with ``strategy="auto"`` and zero damping when the stacked rows are independent.
+   (:mod:`~hqp_dex.hqp.nullspace`), with the active inequality rows found by a primal
+   active-set method that first tries the previous call's active set (and, with
+   ``daqp_guess=True``, DAQP's), every result KKT-verified
+   (:mod:`~hqp_dex.hqp.stacked_active_set`). Used with ``strategy="auto"`` and zero damping
+   when the stacked rows are independent; otherwise, or when a level is left with a non-zero
+   slack, the cascade takes over.
 2. ``"cascade"``: the cascade of QPs level by level (:mod:`~hqp_dex.hqp.cascade`), which
    handles everything else (rank-deficient or duplicated rows, violated inequalities, damping).
 3. ``"daqp-hierarchical"`` with ``solver="daqp-hierarchical"``: DAQP's own hierarchical mode,
@@ -37,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hqp_dex.exceptions import ShapeError, UnknownSolverError
-from hqp_dex.hqp.backends import available_level_solvers, make_backend
+from hqp_dex.hqp.backends import LevelBackend, available_level_solvers, make_backend
 from hqp_dex.hqp.cascade import Cascade, CascadeSettings, LevelRecord
 from hqp_dex.hqp.daqp_backend import DaqpHierarchical, daqp_available
 from hqp_dex.hqp.level import Level
@@ -163,6 +166,11 @@ class HierarchicalSolver:
         self._stacked = StackedActiveSet(self.n, rank_tol=rank_tol, feas_tol=feasibility_tol)
 
     @property
+    def level_backends(self) -> tuple[LevelBackend, ...]:
+        """The cascade's backend objects, primary first (for inspection)."""
+        return tuple(self._backends)
+
+    @property
     def backends(self) -> tuple[str, ...]:
         """Names of the cascade's backends, primary first, then the fallbacks."""
         return tuple(b.name for b in self._backends)
@@ -204,8 +212,9 @@ class HierarchicalSolver:
         if self._daqp is not None:
             out = self._daqp.solve(levels)
             if out.x is not None:
-                rec = LevelRecord("daqp-hierarchical", "daqp", 0.0, out.iterations, False,
-                                  False, -1)  # fmt: skip
+                rec = LevelRecord(
+                    "daqp-hierarchical", "daqp", 0.0, out.iterations, False, False, -1
+                )
                 dt = _perf() - t0
                 recs = [rec._replace(time=dt)] * len(levels)
                 return HierarchySolution(
@@ -228,8 +237,14 @@ class HierarchicalSolver:
                 def stacked_records() -> list[LevelRecord]:
                     return self._stacked_records(levels, st, path, dt, fallback)
 
-                return HierarchySolution(st.x, levels, stacked_records, path=path, solve_time=dt,
-                                         satisfied_tol=self.satisfied_tol)  # fmt: skip
+                return HierarchySolution(
+                    st.x,
+                    levels,
+                    stacked_records,
+                    path=path,
+                    solve_time=dt,
+                    satisfied_tol=self.satisfied_tol,
+                )
         res = self._cascade.run(levels)
         recs = res.records
         if fallback:
@@ -246,8 +261,8 @@ class HierarchicalSolver:
         )
 
     def build(self, levels: Sequence[Level]) -> tuple[LevelQP, ...]:
-        """The QP of every level (then of the minimal-norm stage) of the cascade on
-        ``levels``, for inspection.
+        """The QP of every level that still has free directions (then of the minimal-norm
+        stage, unless no direction is left) of the cascade on ``levels``, for inspection.
 
         The QP of level ``k`` depends on the solution of the levels above (its point ``x_0``,
         null-space basis ``Z`` and constraint rows), so building them runs the cascade; the
@@ -285,8 +300,9 @@ class HierarchicalSolver:
         used = 0
         for k, lv in enumerate(levels):
             used += lv.m + held[k]
-            recs.append(LevelRecord(path, "", dt, st.iterations, fallback, True,
-                                    max(0, self.n - used)))  # fmt: skip
+            recs.append(
+                LevelRecord(path, "", dt, st.iterations, fallback, True, max(0, self.n - used))
+            )
         return recs
 
 

@@ -80,8 +80,16 @@ class _Data:
     test is one product); row norms and the like computed on first use."""
 
     __slots__ = (
-        "C", "_C_rn", "_C_rn_list", "_bounds", "_free", "level_of", "lo", "n_ineq", "up",
-    )  # fmt: skip
+        "C",
+        "_C_rn",
+        "_C_rn_list",
+        "_bounds",
+        "_free",
+        "level_of",
+        "lo",
+        "n_ineq",
+        "up",
+    )
 
     def __init__(self, levels: Sequence[Level]) -> None:
         ineq = [k for k, lv in enumerate(levels) if lv.p]

@@ -31,10 +31,15 @@ from hqp_dex.hqp import Level
 FloatArray = NDArray[np.float64]
 
 REFERENCE_SETTINGS: dict[str, dict[str, float]] = {
-    "clarabel": {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11,
-                 "tol_ktratio": 1e-9, "max_iter": 400},
+    "clarabel": {
+        "tol_gap_abs": 1e-11,
+        "tol_gap_rel": 1e-11,
+        "tol_feas": 1e-11,
+        "tol_ktratio": 1e-9,
+        "max_iter": 400,
+    },
     "piqp": {"eps_abs": 1e-12, "eps_rel": 1e-12},
-}  # fmt: skip
+}
 
 
 @dataclass
@@ -83,9 +88,13 @@ def _qp(
             solver = "piqp"
     if v is None:
         prob = qpsolvers.Problem(
-            P, q, np.vstack(G), np.concatenate(h),
-            np.vstack(Aeq) if Aeq else None, np.concatenate(beq) if beq else None,
-        )  # fmt: skip
+            P,
+            q,
+            np.vstack(G),
+            np.concatenate(h),
+            np.vstack(Aeq) if Aeq else None,
+            np.concatenate(beq) if beq else None,
+        )
         sol = qpsolvers.solve_problem(prob, solver=solver, **REFERENCE_SETTINGS.get(solver, {}))
         if not sol.found or sol.x is None:
             raise RuntimeError(f"reference solver {solver} failed")

@@ -36,9 +36,13 @@ def test_backend_matches_reference(backend: str) -> None:
         sol = HierarchicalSolver(n, solver=backend, strategy="qp").solve(levels)
         assert np.isfinite(sol.x).all()
         assert_matches_reference(
-            sol.x, sol.residual_norms, ref, rtol_levels=rtol_levels, rtol_x=rtol_x,
+            sol.x,
+            sol.residual_norms,
+            ref,
+            rtol_levels=rtol_levels,
+            rtol_x=rtol_x,
             context=f"{backend} draw {i}",
-        )  # fmt: skip
+        )
         for rec in (*sol.records, sol.final):
             assert rec is not None
             if rec.strategy == "qp":

@@ -24,8 +24,9 @@ def _draws() -> list[tuple[list[Level], int]]:
     for i in range(DRAWS):
         rng = np.random.default_rng([3, i])
         n = int(rng.integers(1, 11))
-        out.append((random_hierarchy(rng, n, int(rng.integers(1, 7)), max_eq=5,
-                                     equality_only=True), n))  # fmt: skip
+        out.append(
+            (random_hierarchy(rng, n, int(rng.integers(1, 7)), max_eq=5, equality_only=True), n)
+        )
     return out
 
 

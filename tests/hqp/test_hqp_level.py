@@ -24,8 +24,9 @@ def test_defaults() -> None:
 
 
 def test_residuals_slacks_and_cost() -> None:
-    lv = Level(A=[[1.0, 0.0]], b=[1.0], C=[[0.0, 1.0], [1.0, 1.0]], lower=[-1.0, -np.inf],
-               upper=[1.0, 0.5])  # fmt: skip
+    lv = Level(
+        A=[[1.0, 0.0]], b=[1.0], C=[[0.0, 1.0], [1.0, 1.0]], lower=[-1.0, -np.inf], upper=[1.0, 0.5]
+    )
     x = np.array([2.0, 3.0])
     np.testing.assert_allclose(lv.residual(x), [1.0])
     np.testing.assert_allclose(lv.slack(x), [2.0, 4.5])  # C x - clip(C x, lower, upper)

@@ -58,8 +58,9 @@ def test_the_draws_cover_the_hard_cases() -> None:
             if lv.m and np.linalg.matrix_rank(lv.A) < min(lv.A.shape):
                 counts["rank_deficient"] += 1
             for r in (*lv.A, *lv.C):
-                if any(abs(abs(r @ s) - np.linalg.norm(r) * np.linalg.norm(s)) < 1e-9
-                       for s in rows):  # fmt: skip
+                if any(
+                    abs(abs(r @ s) - np.linalg.norm(r) * np.linalg.norm(s)) < 1e-9 for s in rows
+                ):
                     counts["duplicated"] += 1
                 rows.append(r)
             fin_lo, fin_up = np.isfinite(lv.lower), np.isfinite(lv.upper)

@@ -25,9 +25,13 @@ def _perturbed(lv: Level, rng: np.random.Generator) -> Level:
     lo = lv.lower + rng.standard_normal(lv.p)
     up = np.maximum(lo, lv.upper + rng.standard_normal(lv.p))
     return Level(
-        A=rng.standard_normal(lv.A.shape), b=rng.standard_normal(lv.m),
-        C=rng.standard_normal(lv.C.shape), lower=lo, upper=up, n=lv.n,
-    )  # fmt: skip
+        A=rng.standard_normal(lv.A.shape),
+        b=rng.standard_normal(lv.m),
+        C=rng.standard_normal(lv.C.shape),
+        lower=lo,
+        upper=up,
+        n=lv.n,
+    )
 
 
 @pytest.mark.parametrize("strategy", STRATEGIES)
@@ -124,10 +128,11 @@ def test_infeasible_equality_task_first() -> None:
 def test_one_sided_and_free_rows() -> None:
     inf = np.inf
     levels = [
-        Level(C=[[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], lower=[-inf, 0.5, -inf],
-              upper=[0.25, inf, inf]),
+        Level(
+            C=[[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], lower=[-inf, 0.5, -inf], upper=[0.25, inf, inf]
+        ),
         Level(A=np.eye(2), b=[1.0, 0.0]),
-    ]  # fmt: skip
+    ]
     sol = solve_hierarchy(levels, 2)
     np.testing.assert_allclose(sol.x, [0.25, 0.5], atol=1e-12)
     assert sol.levels[0].active == (0, 1)
@@ -236,8 +241,15 @@ def _independent_qp(qp: object) -> np.ndarray:
     h = np.concatenate((qp.upper[fu], -qp.lower[fl]))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        x = qpsolvers.solve_qp(qp.H, qp.g, G if h.size else None, h if h.size else None,
-                               solver="piqp", eps_abs=1e-11, eps_rel=1e-11)  # fmt: skip
+        x = qpsolvers.solve_qp(
+            qp.H,
+            qp.g,
+            G if h.size else None,
+            h if h.size else None,
+            solver="piqp",
+            eps_abs=1e-11,
+            eps_rel=1e-11,
+        )
     assert x is not None
     return np.asarray(x)
 
@@ -265,3 +277,24 @@ def test_diagnostics() -> None:
     assert "least_violation" in repr(sol)
     ok = solve_hierarchy([Level(A=[[1.0, 0.0, 0.0]], b=[0.1])], 3)
     assert ok.status is HierarchyStatus.SATISFIED
+
+
+def test_proxsuite_qp_objects_are_reused_across_ticks() -> None:
+    """With sizes unchanged from one solve to the next, every level QP updates the proxsuite
+    object of the previous solve (warm start from its result) instead of setting one up."""
+    from hqp_dex.hqp.backends import ProxsuiteBackend
+
+    levels, n, _ = draw(4, 3)
+    solver = HierarchicalSolver(n, strategy="qp")
+    backend = solver.level_backends[0]
+    assert isinstance(backend, ProxsuiteBackend)
+    first = solver.solve(levels)
+    created = backend.created
+    assert created > 0 and backend.reused == 0
+    second = solver.solve(levels)
+    assert backend.created == created and backend.reused == created
+    np.testing.assert_array_equal(first.x, second.x)
+    cold = HierarchicalSolver(n, strategy="qp", warm_start=False)
+    cold.solve(levels)
+    cold.solve(levels)
+    assert cold.level_backends[0].reused == 0  # type: ignore[attr-defined]
