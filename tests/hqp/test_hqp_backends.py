@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import assert_matches_reference, draw, level_backends
+from hqp_helpers import assert_matches_reference, draw, level_backends
 
 from hqp_dex.hqp import HierarchicalSolver
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from reference import eq17_as_printed, random_hierarchy, siciliano_slotine
+from hqp_reference import eq17_as_printed, random_hierarchy, siciliano_slotine
 
 from hqp_dex.hqp import (
     HierarchicalSolver,
@@ -17,6 +17,12 @@ from hqp_dex.hqp import (
 )
 
 DRAWS = 600
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A seeded generator."""
+    return np.random.default_rng(20240611)
 
 
 def _draws() -> list[tuple[list[Level], int]]:

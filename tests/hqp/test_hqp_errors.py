@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import assert_matches_reference, draw
+from hqp_helpers import assert_matches_reference, draw
 
 from hqp_dex.exceptions import (
     BoundsOrderError,

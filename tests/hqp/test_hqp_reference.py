@@ -1,6 +1,6 @@
 """The solver against an independent formulation on 560 seeded random hierarchies.
 
-The reference (``reference.py``) solves each level as one QP in the original variables
+The reference (``hqp_reference.py``) solves each level as one QP in the original variables
 ``(x, w_k)`` with the higher levels' optimal residuals and slacks imposed as constraints
 (clarabel, an interior-point method, with a crossover to the exact active set), then the
 minimal-norm QP: a different solver and a different formulation from every path of
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import assert_matches_reference, draw
+from hqp_helpers import assert_matches_reference, draw
 
 from hqp_dex.hqp import HierarchicalSolver
 

@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 import qpsolvers
-from conftest import draw
+from hqp_helpers import draw
 
 from hqp_dex.hqp import (
     HierarchicalSolver,
@@ -18,6 +18,12 @@ from hqp_dex.hqp import (
 )
 
 STRATEGIES = ["auto", "cascade", "qp"]
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A seeded generator."""
+    return np.random.default_rng(20240611)
 
 
 def _perturbed(lv: Level, rng: np.random.Generator) -> Level:

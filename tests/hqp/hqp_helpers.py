@@ -1,5 +1,8 @@
-"""Shared fixtures of the hierarchical QP tests: seeded random hierarchies and their
-independent reference solutions (cached, since several test files compare against them)."""
+"""Shared helpers of the hierarchical QP tests: seeded random hierarchies and their
+independent reference solutions (cached, since several test files compare against them).
+
+(A helper module with a unique name, not a ``conftest.py``: test modules of other folders
+import their own ``conftest`` by name, and a second one would shadow it.)"""
 
 from __future__ import annotations
 
@@ -8,8 +11,7 @@ import warnings
 from typing import NamedTuple
 
 import numpy as np
-import pytest
-from reference import ReferenceSolution, random_hierarchy, reference_solve
+from hqp_reference import ReferenceSolution, random_hierarchy, reference_solve
 
 from hqp_dex.hqp import Level, available_solvers
 
@@ -67,8 +69,3 @@ def assert_matches_reference(
     assert dn.max() <= rtol_levels, f"{context}: level norms {sol_norms} vs reference {norms}"
     dx = np.abs(sol_x - ref.x).max() / max(1.0, float(np.abs(ref.x).max()))
     assert dx <= rtol_x, f"{context}: x {sol_x} vs reference {ref.x} (relative {dx:.2e})"
-
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(20240611)
