@@ -155,7 +155,7 @@ def coefficients(f: StackedFactor, V: FloatArray, rows: Sequence[int]) -> list[F
     """
     if not len(rows):
         return []
-    W = _ormqr("L", "T", f.qr[:, : f.kmax], f.tau, np.asfortranarray(V), max(1, V.shape[1]))[0]
+    W = _ormqr("L", "T", f.qr[:, : f.kmax], f.tau, V, max(1, V.shape[1]))[0]
     out = []
     for j, r in enumerate(rows):
         if r == 0:

@@ -32,6 +32,7 @@ level left with a non-zero slack, iteration limit): the cascade then solves the 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -404,7 +405,7 @@ class StackedActiveSet:
                 break
             lv = levels[k]
             r = lv.A @ x - lv.b
-            if float(abs(r).max()) > self.feas_tol:
+            if float(r @ r) > self.feas_tol * self.feas_tol:
                 col, upto = lv.A.T @ r, start
             break
         if col is None and f.exact_rows < n_rows:
@@ -424,11 +425,12 @@ class StackedActiveSet:
             if n_rows > self.n:
                 return -1  # every level met, no direction left: x is determined
             col, upto = x, n_rows
-        scale = max(float(np.sqrt(col @ col)), 1.0)
+        scale = max(math.sqrt(float(col @ col)), 1.0)
         c = coefficients(f, col[:, None], [upto])[0]
         seg = slice(ev.w_start, ev.w_start + len(ev.w_rows))
-        v = (c[seg] * data.C_rn[ev.w_rows] / scale).tolist()
-        worst, worst_v = -1, self.mu_tol
+        v = (c[seg] * data.C_rn[ev.w_rows]).tolist()
+        lim = self.mu_tol * scale
+        worst, worst_v = -1, lim
         for j, (vj, up, free) in enumerate(zip(v, ev.w_up, ev.w_free, strict=True)):
             bad = vj if up else -vj  # > 0: wrong sign
             if bad > worst_v and not free:
