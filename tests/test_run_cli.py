@@ -62,7 +62,9 @@ def test_run_writes_named_channels_summary_and_figures(repo_tmp, capsys):
 
 def test_bad_scenario_file_names_the_field_and_writes_nothing(repo_tmp, capsys):
     bad = repo_tmp / "bad.toml"
-    bad.write_text(EXCHANGE_FILE.read_text().replace('k_P = "3000 N/m"', 'k_P = "3000 N"'))
+    text = EXCHANGE_FILE.read_text()
+    assert 'k_P = "6000 N/m"' in text
+    bad.write_text(text.replace('k_P = "6000 N/m"', 'k_P = "6000 N"'))
     out = repo_tmp / "never"
     code = main(
         ["run", "exchange", "--scenario-file", str(bad), "--out", str(out), "--no-progress"]

@@ -7,7 +7,8 @@ For the joints ``q_fi`` of finger ``i`` (the joints between its palm and its tip
 where ``J_i`` is the Jacobian of the fingertip position with respect to ``q_fi``, ``dp_i`` the error
 between the tip position computed from the references ``q_d`` and the current one, both relative
 to the palm and expressed in the palm frame (section 3), ``f_di = f_di (-n_i)`` the desired
-contact force (pushing along the inward normal), ``df_ni = (f_di - f_ni) (-n_i)`` the force error
+contact force (pushing along the inward normal, plus an optional planned tangential component
+``f_ti t_i`` that friction must transmit), ``df_ni = (f_di - f_ni) (-n_i)`` the force error
 projected on the normal, with ``f_ni`` the measured normal force, and ``g_i`` the gravity torques.
 The integral runs only while the finger is force-controlled (in contact). Joints that belong to
 no finger (the trunks) follow ``tau = K_p (q_d - q) - K_d q_dot + g(q)``, plus (optionally, on
@@ -103,6 +104,7 @@ class ParallelForcePosition:
         force_controlled: NDArray[np.bool_],
         dt: float,
         integral_projector: FloatArray | None = None,
+        tangential_desired: FloatArray | None = None,
     ) -> FloatArray:
         """Joint torques [N m], ``(nq,)``.
 
@@ -117,6 +119,8 @@ class ParallelForcePosition:
             integral_projector: Optional ``(N, N)`` matrix applied to the vector of force
                 errors before it is integrated (default: identity, eq. 16 as printed); see
                 :class:`~hqp_dex.control.two_stage.TwoStageController` for its use.
+            tangential_desired: Optional planned tangential forces [N], ``(N,)``, along
+                ``t_i = (-n_y, n_x)`` (planar), added to the feedforward ``f_di``.
         """
         g = self.gains
         robot = self.robot
@@ -148,11 +152,14 @@ class ParallelForcePosition:
             if force_controlled[i]:
                 df = float(df_all[i])
                 inward = -normals[i]
-                F = F + (f_desired[i] + g.k_F * df + g.k_I * self.integral[i]) * inward
+                f_ff = f_desired[i] * inward
+                if tangential_desired is not None and d == 2:
+                    f_ff = f_ff + tangential_desired[i] * np.array([-normals[i, 1], normals[i, 0]])
+                F = F + f_ff + (g.k_F * df + g.k_I * self.integral[i]) * inward
             jj = self.finger_joints[i]
             J6 = pin.getFrameJacobian(model, data, fid, lwa)
             J = J6[:d][:, jj]
             tau[jj] += J.T @ F - g.k_d * q_dot[jj]
             if g.trunk_force_feedforward and force_controlled[i]:
-                tau[o] += J6[:d][:, o].T @ (f_desired[i] * -normals[i])
+                tau[o] += J6[:d][:, o].T @ f_ff
         return tau

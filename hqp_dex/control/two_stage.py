@@ -155,6 +155,7 @@ class TwoStageController:
         self.R_d = np.eye(self.space.dim_p)
         self.v_od = np.zeros(self.space.dim_twist)
         self.force_desired = self.nominal.copy()
+        self.tangential_desired = np.zeros(self.N)
         self.in_grasp = np.zeros(self.N, dtype=bool)
         self._normals = np.zeros((self.N, self.space.dim_p))
         self._points = np.zeros((self.N, self.space.dim_p))
@@ -230,6 +231,7 @@ class TwoStageController:
             self.in_grasp,
             dt,
             integral_projector=self._integral_projector(),
+            tangential_desired=self.tangential_desired,
         )
         info = TickInfo(
             q_d=self.clik.state.q,
@@ -282,6 +284,7 @@ class TwoStageController:
             f_min=self.config.min_force,
         )
         self.force_desired[h] = plan.normal
+        self.tangential_desired[h] = plan.tangential
         self._demand = plan.friction_demand
 
     def _integral_projector(self) -> FloatArray:
