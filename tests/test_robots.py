@@ -157,10 +157,15 @@ def test_wrong_configuration_shape(exchange):
         exchange.robot.update(np.zeros(13))
 
 
-def test_hessian_requires_its_computation(spatial_robot):
-    spatial_robot.update(np.full(11, 0.1))
-    with pytest.raises(ModelError, match="hessians=True"):
-        spatial_robot.frame_hessian("tip")
+def test_hessian_is_computed_on_demand_and_needs_a_configuration(spatial_robot):
+    fresh = RobotModel(spatial_robot.model, SPATIAL, ["tip"])
+    with pytest.raises(ModelError, match=r"update\(q\) first"):
+        fresh.frame_hessian("tip")
+    q = np.full(11, 0.1)
+    fresh.update(q)
+    H_lazy = fresh.frame_hessian("tip")
+    spatial_robot.update(q, hessians=True)
+    np.testing.assert_array_equal(H_lazy, spatial_robot.frame_hessian("tip"))
 
 
 def test_planar_model_rejects_an_out_of_plane_joint():

@@ -153,10 +153,13 @@ class RobotModel:
     def frame_hessian(self, frame: str) -> FloatArray:
         """Kinematic Hessian ``H[:, j, k] = dJ_f[:, j]/dq_k``, ``(dim_twist, nq, nq)``.
 
-        Requires :meth:`update` with ``hessians=True``.
+        Computed on first use after :meth:`update` (or by ``update(q, hessians=True)``).
         """
         if not self._hessians_valid:
-            raise ModelError("frame_hessian needs update(q, hessians=True) first")
+            if np.isnan(self._q[0]):
+                raise ModelError("frame_hessian needs update(q) first")
+            pin.computeJointKinematicHessians(self.model, self.data)
+            self._hessians_valid = True
         H = pin.getFrameKinematicHessian(self.model, self.data, self._fid(frame), _LWA)
         return _hessian_tensor(np.asarray(H), self.nq)[self._rows]
 

@@ -1,0 +1,76 @@
+"""Manipulability of a finger as a task (section 5.1, eqs. 29-31).
+
+``w_i(q) = sqrt(det(J_i J_i^T))`` (eq. 29) with ``J_i`` the Jacobian of the arm ending with finger
+``i`` (eq. 2); the task function (eq. 30) is
+
+    sigma_w = 1/2 (w_bar - w)^2   if w < w_bar,     0 otherwise,
+
+with desired value 0. Its Jacobian is ``J_sigma = -(w_bar - w) dw/dq`` below the threshold (and 0
+above), where ``dw/dq_k = w tr((J J^T)^-1 J (dJ/dq_k)^T)`` uses the kinematic Hessian of the
+finger frame. (Eq. 31 as printed, ``1/(2w) d/dq sqrt(det(J J^T))``, is not the derivative of
+eq. 30; the form above is, and the finite-difference test checks it.)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hqp_dex.robots.robot import RobotModel
+from hqp_dex.tasks.task import Task, TaskContext, TaskValue
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["Manipulability", "manipulability"]
+
+
+def manipulability(
+    robot: RobotModel, frame: str, *, gradient: bool = False
+) -> tuple[float, FloatArray | None]:
+    """``w = sqrt(det(J J^T))`` of ``frame`` at the robot's current configuration, and
+    (optionally) ``dw/dq`` ``(nq,)`` (from the kinematic Hessian, computed on demand)."""
+    J = robot.frame_jacobian(frame)
+    JJt = J @ J.T
+    det = float(np.linalg.det(JJt))
+    w = math.sqrt(max(det, 0.0))
+    if not gradient:
+        return w, None
+    H = robot.frame_hessian(frame)
+    A = np.linalg.solve(JJt, J)  # (J J^T)^-1 J
+    return w, w * np.einsum("ab,abk->k", A, H)
+
+
+class Manipulability(Task):
+    """``sigma_w_i`` of one finger (eq. 30) with threshold ``w_bar``.
+
+    Args:
+        frame: The finger frame.
+        threshold: ``w_bar`` (paper: 2.55).
+    """
+
+    equation = "eqs. (29)-(31)"
+
+    def __init__(
+        self,
+        frame: str,
+        threshold: float,
+        *,
+        name: str | None = None,
+        gain: float = 1.0,
+        max_rate: float | None = None,
+    ) -> None:
+        super().__init__(name or f"manipulability_{frame}", 1, gain=gain, max_rate=max_rate)
+        self.frame = frame
+        self.threshold = float(threshold)
+
+    def compute(self, ctx: TaskContext) -> TaskValue:
+        J = np.zeros((1, ctx.n))
+        w, _ = manipulability(ctx.robot, self.frame)
+        if w >= self.threshold:
+            return TaskValue(np.zeros(1), J)
+        w, dw = manipulability(ctx.robot, self.frame, gradient=True)
+        gap = self.threshold - w
+        J[0, : ctx.robot.nq] = -gap * dw  # type: ignore[operator]
+        return TaskValue(np.array([0.5 * gap * gap]), J)

@@ -1,0 +1,61 @@
+"""Distance between a palm and the object as a task (section 5.1, eq. 32).
+
+With ``p_c^o`` the palm centroid in the object frame and a surface ``S`` around the object given
+by ``F(p) = 0``, the task (eq. 32) is ``sigma_P = F(p_c^o)`` while the centroid is inside ``S``
+and 0 outside, with desired value 0: it pushes the palm back onto ``S``. Here ``S`` is the
+ellipse of semi-axes ``(a, b)`` centred on the object frame, ``F(p) = 1 - (x/a)^2 - (y/b)^2``
+(positive inside). The object pose is the desired one (the main task keeps the object there), so
+``d p_c^o / d q~ = R_o^T J_P,palm`` over the active joints.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hqp_dex.exceptions import ModelError
+from hqp_dex.tasks.task import Task, TaskContext, TaskValue
+
+__all__ = ["PalmDistance"]
+
+
+class PalmDistance(Task):
+    """``sigma_P`` of one palm (eq. 32).
+
+    Args:
+        palm: The palm frame.
+        semi_axes: ``(a, b)`` of the surface ``S`` [m] (planar).
+    """
+
+    equation = "eq. (32)"
+
+    def __init__(
+        self,
+        palm: str,
+        semi_axes: tuple[float, float],
+        *,
+        name: str | None = None,
+        gain: float = 1.0,
+        max_rate: float | None = None,
+    ) -> None:
+        super().__init__(name or f"palm_distance_{palm}", 1, gain=gain, max_rate=max_rate)
+        if not (semi_axes[0] > 0 and semi_axes[1] > 0):
+            raise ModelError(f"palm distance: semi-axes should be positive but got {semi_axes}")
+        self.palm = palm
+        self.axes = np.asarray(semi_axes, dtype=np.float64)
+
+    def implicit(self, p: np.ndarray) -> tuple[float, np.ndarray]:
+        """``F(p)`` and ``dF/dp`` (object frame)."""
+        s = p / self.axes
+        return 1.0 - float(s @ s), -2.0 * s / self.axes
+
+    def compute(self, ctx: TaskContext) -> TaskValue:
+        robot = ctx.robot
+        p, _ = robot.frame_pose(self.palm)
+        p_loc = ctx.R_o.T @ (p - ctx.p_o)
+        F, dF = self.implicit(p_loc)
+        J = np.zeros((1, ctx.n))
+        if F <= 0.0:
+            return TaskValue(np.zeros(1), J)
+        d = robot.space.dim_p
+        J[0, : robot.nq] = dF @ ctx.R_o.T @ robot.frame_jacobian(self.palm)[:d]
+        return TaskValue(np.array([F]), J)
