@@ -1,0 +1,294 @@
+"""The three-layer task supervisor of section 4 (eqs. 20-24) with smooth transitions (4.2).
+
+- **Lower layer**: the stack of active tasks, resolved by the complete law of section 4.2
+  (:func:`hqp_dex.control.redundancy.complete_law`).
+- **Intermediate layer** (section 4.1): the configuration at the next tick is predicted,
+  ``q^(k+1) = q~(k) + T q~_dot(k)`` (eq. 20); when ``C_Sigma(q^(k+1)) >= C_bar`` (eq. 21) the
+  task of the stack with the smallest ``P_h = ||N(J_h) (-grad C_Sigma)||`` (eq. 22) is removed:
+  it is the task whose own null space leaves least room to the constraint gradient, the one in
+  conflict.
+
+  Three readings the paper leaves implicit: (i) the gradient of eq. (22) is taken at the
+  predicted configuration, where the cost is active (inside the safe region it vanishes and
+  eq. 22 would not discriminate); (ii) the prediction uses the velocity without the terms of
+  tasks already fading out, so that one removal is not followed by others while the first
+  fades; (iii) a removal needs the cost to be predicted not to decrease,
+  ``C_Sigma(q^(k+1)) >= C_Sigma(q~(k))``: a configuration already beyond the threshold that the
+  stack is bringing back does not empty the stack.
+- **Upper layer**: a removed task returns when the prediction of its own full step,
+  ``q^_h(k+1) = q~(k) + J_h^+ e_h(k)`` (eq. 23), gives ``C_Sigma(q^_h) <= C_underbar`` (eq. 24),
+  ``C_underbar < C_bar``.
+
+Transitions (section 4.2): a task's gain is ``rho(t) = 1 - exp(-mu (t - tau))`` after its
+insertion at ``tau`` and ``exp(-mu (t - tau'))`` after its removal at ``tau'``. When an event
+happens before the previous transition has ended, the transition starts from the current value
+(``1 - (1 - rho(tau)) exp(-mu (t - tau))``, ``rho(tau') exp(-mu (t - tau'))``), which is the paper's
+formula when ``rho`` was 0 or 1 and keeps ``rho`` continuous otherwise.
+
+Tasks that are not applicable (e.g. the equilibrium residuals before every tip is in contact)
+stay out of the stack; when they become applicable they are inserted, with a transition, and
+that is logged too. Every event is logged with its time and reason.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hqp_dex.constraints.cost import WeightedCostSum
+from hqp_dex.control.redundancy import StackTerm, complete_law, null_projector, weighted_pinv
+from hqp_dex.robots.robot import RobotModel
+from hqp_dex.tasks.task import Task, TaskContext
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["Supervisor", "SupervisorConfig", "SupervisorTick", "TaskEvent"]
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """Thresholds and gains of the supervisor.
+
+    Attributes:
+        C_bar: Removal threshold ``C_bar`` of eq. (21).
+        C_under: Re-insertion threshold ``C_underbar`` of eq. (24) (``< C_bar``).
+        mu: ``mu`` of the transitions [1/s] (time constant ``1/mu``).
+        k_grad: Gain ``k_grad`` of the constraint gradient in the last null space.
+        period: Sampling time ``T`` of eq. (20) [s].
+        min_dwell: Minimum time a removed task stays out [s] (0: the paper's rule alone).
+    """
+
+    C_bar: float
+    C_under: float
+    mu: float
+    k_grad: float
+    period: float
+    min_dwell: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.C_under < self.C_bar:
+            raise ValueError(f"C_under ({self.C_under}) should be below C_bar ({self.C_bar})")
+        if not (self.mu > 0 and self.period > 0 and self.k_grad >= 0):
+            raise ValueError("mu and period should be positive and k_grad non-negative")
+
+
+@dataclass
+class TaskEvent:
+    """An insertion or removal.
+
+    Attributes:
+        t: Time [s]. task: Task name. kind: ``"inserted"`` or ``"removed"``.
+        reason: Why (the equation and the values that decided it).
+        C_predicted: The predicted ``C_Sigma`` of eq. (21) or (24), when it decided.
+        P: The criteria ``P_h`` of eq. (22) of the candidate tasks (removals).
+    """
+
+    t: float
+    task: str
+    kind: str
+    reason: str
+    C_predicted: float | None = None
+    P: dict[str, float] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "t": self.t,
+            "task": self.task,
+            "kind": self.kind,
+            "reason": self.reason,
+            "C_predicted": self.C_predicted,
+            "P": self.P,
+        }
+
+
+@dataclass
+class _State:
+    in_stack: bool = False
+    by_supervisor: bool = False  # removed by the intermediate layer (eligible for eq. 24)
+    rho_event: float = 0.0
+    t_event: float = -math.inf
+
+
+@dataclass
+class SupervisorTick:
+    """What one tick computed.
+
+    Attributes:
+        qdot: ``q~_dot`` of the complete law, ``(n,)``.
+        rho: Per task, its transition gain.
+        in_stack: Per task, whether it is in the stack.
+        sigma: Per task, its value (NaN when not applicable).
+        C: ``C_Sigma`` at the current configuration.
+        C_predicted: ``C_Sigma`` at the prediction of eq. (20).
+        events: Events of this tick.
+    """
+
+    qdot: FloatArray
+    rho: FloatArray
+    in_stack: NDArray[np.bool_]
+    sigma: list[FloatArray]
+    C: float
+    C_predicted: float
+    events: list[TaskEvent]
+
+
+class Supervisor:
+    """Three-layer supervisor over an ordered list of tasks (highest priority first).
+
+    Args:
+        tasks: The secondary tasks in priority order.
+        cost: ``C_Sigma`` (eq. 19).
+        config: Thresholds and gains.
+        robot: The robot; predictions use a copy with its own Pinocchio data.
+    """
+
+    def __init__(
+        self,
+        tasks: Sequence[Task],
+        cost: WeightedCostSum,
+        config: SupervisorConfig,
+        robot: RobotModel,
+    ) -> None:
+        names = [t.name for t in tasks]
+        if len(set(names)) != len(names):
+            raise ValueError(f"task names should be unique but got {names}")
+        self.tasks = tuple(tasks)
+        self.cost = cost
+        self.config = config
+        self._pred = RobotModel(
+            robot.model, robot.space, robot.finger_frames, robot.palm_frames, name=robot.name
+        )
+        self._state = {t.name: _State() for t in self.tasks}
+        self.events: list[TaskEvent] = []
+
+    def rho(self, t: float) -> FloatArray:
+        """Transition gains of every task at time ``t``."""
+        mu = self.config.mu
+        out = np.empty(len(self.tasks))
+        for k, task in enumerate(self.tasks):
+            s = self._state[task.name]
+            decay = math.exp(-mu * max(t - s.t_event, 0.0)) if math.isfinite(s.t_event) else 0.0
+            out[k] = 1.0 - (1.0 - s.rho_event) * decay if s.in_stack else s.rho_event * decay
+        return out
+
+    def _event(
+        self, t: float, task: Task, insert: bool, rho_now: float, reason: str, **kw: object
+    ) -> TaskEvent:
+        s = self._state[task.name]
+        s.in_stack = insert
+        s.rho_event = rho_now
+        s.t_event = t
+        ev = TaskEvent(t, task.name, "inserted" if insert else "removed", reason, **kw)  # type: ignore[arg-type]
+        self.events.append(ev)
+        return ev
+
+    def step(
+        self,
+        t: float,
+        ctx: TaskContext,
+        J_main: FloatArray,
+        main: FloatArray,
+        w_inv: FloatArray | None = None,
+    ) -> SupervisorTick:
+        """One tick: stack resolution, then the removal and insertion layers.
+
+        ``w_inv`` is the diagonal of ``W^-1`` of the weighted pseudo-inverses (``None``:
+        unweighted), the same as the main task's."""
+        cfg = self.config
+        n = ctx.n
+        nq = ctx.robot.nq
+        events: list[TaskEvent] = []
+        values = []
+        rho = self.rho(t)
+        # tasks that became (in)applicable
+        for k, task in enumerate(self.tasks):
+            ok = task.applicable(ctx)
+            s = self._state[task.name]
+            if ok and not s.in_stack and not s.by_supervisor and not math.isfinite(s.t_event):
+                events.append(self._event(t, task, True, float(rho[k]), "applicable"))
+            elif not ok and s.in_stack:
+                events.append(self._event(t, task, False, 0.0, "no longer applicable"))
+                s.t_event = -math.inf
+            values.append(task.compute(ctx) if ok else None)
+        rho = self.rho(t)
+        C, grad_q = self.cost.value_and_gradient(self._pred, ctx.q)
+        grad = np.zeros(n)
+        grad[:nq] = grad_q
+
+        def resolve() -> tuple[FloatArray, list[StackTerm], FloatArray]:
+            terms = [
+                StackTerm(task, v, float(rho[k]), self._state[task.name].in_stack)
+                for k, (task, v) in enumerate(zip(self.tasks, values, strict=True))
+                if v is not None
+            ]
+            qdot, contrib, _ = complete_law(J_main, main, terms, grad, cfg.k_grad, w_inv)
+            fading = sum(
+                (c for c, tm in zip(contrib, terms, strict=True) if not tm.in_stack), np.zeros(n)
+            )
+            return qdot, terms, fading
+
+        qdot, terms, fading = resolve()
+        # intermediate layer: eqs. (20)-(22)
+        q_hat = ctx.q + cfg.period * (qdot - fading)[:nq]
+        C_hat, grad_hat_q = self.cost.value_and_gradient(self._pred, q_hat)
+        if C_hat >= cfg.C_bar and C_hat >= C:
+            grad_hat = np.zeros(n)
+            grad_hat[:nq] = grad_hat_q
+            P = {}
+            for term in terms:
+                if term.in_stack:
+                    N_h = null_projector(term.value.J, n, w_inv)
+                    P[term.task.name] = float(np.linalg.norm(N_h @ -grad_hat))
+            if P:
+                name = min(P, key=P.__getitem__)
+                k = next(i for i, tk in enumerate(self.tasks) if tk.name == name)
+                ev = self._event(
+                    t,
+                    self.tasks[k],
+                    False,
+                    float(rho[k]),
+                    f"eq. (21): predicted C_Sigma {C_hat:.4g} >= C_bar {cfg.C_bar:g}; "
+                    "eq. (22): min P_h",
+                    C_predicted=C_hat,
+                    P=P,
+                )
+                self._state[name].by_supervisor = True
+                events.append(ev)
+                qdot, terms, _ = resolve()
+        # upper layer: eqs. (23)-(24)
+        for k, task in enumerate(self.tasks):
+            s = self._state[task.name]
+            v = values[k]
+            if s.in_stack or not s.by_supervisor or v is None or t - s.t_event < cfg.min_dwell:
+                continue
+            step = weighted_pinv(v.J, w_inv) @ task.error(v)
+            C_h = self.cost.value(self._pred, ctx.q + step[:nq])
+            if C_h <= cfg.C_under:
+                s.by_supervisor = False
+                events.append(
+                    self._event(
+                        t,
+                        task,
+                        True,
+                        float(rho[k]),
+                        f"eq. (24): predicted C_Sigma {C_h:.4g} <= C_underbar {cfg.C_under:g}",
+                        C_predicted=C_h,
+                    )
+                )
+        states = [self._state[tk.name] for tk in self.tasks]
+        return SupervisorTick(
+            qdot=qdot,
+            rho=self.rho(t),
+            in_stack=np.array([s.in_stack for s in states]),
+            sigma=[
+                v.sigma if v is not None else np.full(tk.dim, np.nan)
+                for tk, v in zip(self.tasks, values, strict=True)
+            ],
+            C=C,
+            C_predicted=C_hat,
+            events=events,
+        )
