@@ -123,7 +123,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--controller",
         default="projection",
-        help="first-stage controller: 'projection' (the paper's analytical law, default)",
+        help="first-stage controller: 'projection' (the paper's analytical law with the "
+        "supervisor, both phases; default) or 'main-task' (eq. 15 alone, phase 1)",
     )
     r.add_argument(
         "--out",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,20 +17,39 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hqp_dex.constraints import FingerCollision, JointLimits, WeightedCostSum
 from hqp_dex.contact import ContactType, ExtendedFinger, GraspState, GraspSystem, SoftPad
 from hqp_dex.contact.equilibrium import antipodal_pair
 from hqp_dex.control import ControllerConfig, ForcePositionGains, TwoStageController
 from hqp_dex.control.force_planner import plan_holding_forces
+from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
+from hqp_dex.control.two_stage import HandoverConfig
 from hqp_dex.exceptions import HqpDexError, ScenarioError, UnknownNameError
 from hqp_dex.robots import FingerSpec, GripperSpec, RobotModel, build_planar_grippers
-from hqp_dex.scenario import Choice, Quantity, ScenarioData, Table, TableList, Text, load_toml
+from hqp_dex.scenario import (
+    Choice,
+    Flag,
+    Quantity,
+    ScenarioData,
+    Table,
+    TableList,
+    Text,
+    load_toml,
+)
 from hqp_dex.spaces import PLANAR
 from hqp_dex.surfaces import Ellipse, FourierStarCurve, Surface
+from hqp_dex.tasks import (
+    FrictionlessForceResidual,
+    FrictionlessMomentResidual,
+    Manipulability,
+    PalmDistance,
+    Task,
+)
 from sim.contact import ForceSensor, TipContact
 from sim.figures import save_figures
 from sim.plant import Plant, RigidObject
 from sim.record import RunRecord
-from sim.runner import RunSettings, run_closed_loop, summarise
+from sim.runner import RunSettings, run_closed_loop, summarise, summarise_tasks
 
 FloatArray = NDArray[np.float64]
 
@@ -38,10 +58,15 @@ __all__ = [
     "SCHEMA",
     "ExchangeScenario",
     "build_controller",
+    "build_cost",
     "build_exchange",
+    "build_handover",
     "build_plant",
+    "build_supervisor",
+    "build_tasks",
     "controller_config",
     "load_exchange",
+    "run_duration",
     "run_exchange",
 ]
 
@@ -133,7 +158,7 @@ SCHEMA = Table(
         ),
         "plant": Table(
             {
-                "friction": _positive(),
+                "friction": Quantity(shape=(None,), minimum=0.0),
                 "tangential_stiffness": _positive("stiffness"),
                 "tangential_damping": Quantity("damping", minimum=0.0),
                 "sensor_noise": Quantity("force", minimum=0.0),
@@ -144,13 +169,18 @@ SCHEMA = Table(
         "controller": Table(
             {
                 "clik_gain": _positive("rate"),
-                "weight_active": _positive(),
+                "weight_finger": _positive(),
+                "weight_trunk": _positive(),
                 "weight_passive": _positive(),
                 "approach_gain": _positive("rate"),
                 "approach_speed": _positive("velocity"),
                 "contact_threshold": _positive("force"),
+                "contact_ticks": Quantity(integer=True, minimum=1),
+                "settle_time": Quantity("time", minimum=0.0),
+                "velocity_feedforward": Flag(default=False),
                 "approach_depth": Quantity("length", minimum=0.0),
                 "contact_speed": _positive("velocity"),
+                "guard_distance": Quantity("length", minimum=0.0),
                 "min_force": Quantity("force", minimum=0.0),
                 "k_P": Quantity("stiffness", minimum=0.0),
                 "k_F": Quantity(minimum=0.0),
@@ -168,6 +198,33 @@ SCHEMA = Table(
                 "joint_limit_delta": _positive(),
                 "collision_gain": _positive(),
                 "collision_distance": _positive("length"),
+                "force_residual_gain": _positive("rate"),
+                "moment_residual_gain": _positive("rate"),
+                "equilibrium_max_rate": _positive("angular_rate"),
+                "manipulability_gain": _positive("rate"),
+                "palm_gain": _positive("rate"),
+                "palm_surface": _positive("length", shape=(2,)),
+                "joint_limit_weight": _positive(),
+                "collision_weight": _positive(),
+            }
+        ),
+        "supervisor": Table(
+            {
+                "C_bar": _positive(),
+                "C_under": Quantity(minimum=0.0),
+                "mu": _positive("rate"),
+                "k_grad": Quantity(minimum=0.0),
+                "min_dwell": Quantity("time", minimum=0.0),
+            }
+        ),
+        "handover": Table(
+            {
+                "start": Quantity("time", minimum=0.0),
+                "transfer_time": _positive("time"),
+                "taker_force": _positive("force"),
+                "retreat_distance": Quantity("length", minimum=0.0),
+                "takers": Quantity(shape=(None,), integer=True, minimum=1),
+                "end": _positive("time"),
             }
         ),
         "simulation": Table(
@@ -303,6 +360,21 @@ def build_exchange(data: ScenarioData) -> ExchangeScenario:
             raise ScenarioError(
                 "initial.holding", f"tip {k + 1} is frictionless and cannot hold the object", src
             )
+    if v["plant"]["friction"].shape != (n_tips,):
+        raise ScenarioError(
+            "plant.friction", f"expected {n_tips} values but got {v['plant']['friction'].size}", src
+        )
+    takers = [int(k) - 1 for k in np.asarray(v["handover"]["takers"]).ravel()]
+    if not takers or any(k < 0 or k >= n_tips or k in holding for k in takers):
+        raise ScenarioError(
+            "handover.takers",
+            f"expected tips among 1..{n_tips} that do not hold at the start, "
+            f"got {[k + 1 for k in takers]}",
+            src,
+        )
+    ho = v["handover"]
+    if not ho["end"] > ho["start"] + ho["transfer_time"]:
+        raise ScenarioError("handover.end", "expected the end after start + transfer_time", src)
     mass = float(v["object"]["mass"])
     gravity = np.asarray(v["robot"]["gravity"], dtype=np.float64)
     kin = system.evaluate(grasp)
@@ -439,8 +511,79 @@ def controller_config(sc: ExchangeScenario) -> ControllerConfig:
     return ControllerConfig(**top, gains=ForcePositionGains(**gains))
 
 
-def build_controller(sc: ExchangeScenario) -> TwoStageController:
-    """The paper's two-stage controller for the scenario, reset to its initial state."""
+def build_tasks(sc: ExchangeScenario) -> list[Task]:
+    """The secondary tasks of section 5.1 in priority order (``[tasks]``)."""
+    v = sc.data.values["tasks"]
+    N = len(sc.fingers)
+    rate = v["equilibrium_max_rate"]
+    tasks: list[Task] = [
+        FrictionlessForceResidual(sc.surface, N, gain=v["force_residual_gain"], max_rate=rate),
+        FrictionlessMomentResidual(sc.surface, N, gain=v["moment_residual_gain"], max_rate=rate),
+    ]
+    w_bar = v["manipulability_threshold"]
+    tasks += [Manipulability(f.frame, w_bar, gain=v["manipulability_gain"]) for f in sc.fingers]
+    axes = (float(v["palm_surface"][0]), float(v["palm_surface"][1]))
+    tasks += [PalmDistance(p, axes, gain=v["palm_gain"]) for p in sc.robot.palm_frames]
+    return tasks
+
+
+def build_cost(sc: ExchangeScenario) -> WeightedCostSum:
+    """``C_Sigma`` of the scenario: joint limits (eq. 33) and finger collisions (eqs. 34-35)."""
+    v = sc.data.values["tasks"]
+    lo, hi = v["safe_joint_range"]
+    costs = [
+        JointLimits(lo, hi, k_j=v["joint_limit_gain"], delta=v["joint_limit_delta"]),
+        FingerCollision(sc.robot.finger_frames, d_s=v["collision_distance"], k=v["collision_gain"]),
+    ]
+    return WeightedCostSum(costs, [v["joint_limit_weight"], v["collision_weight"]])
+
+
+def build_supervisor(sc: ExchangeScenario) -> Supervisor:
+    """The three-layer supervisor of section 4 over the scenario's tasks and costs."""
+    s = sc.data.values["supervisor"]
+    dt = float(sc.data.values["simulation"]["step"])
+    cfg = SupervisorConfig(
+        C_bar=s["C_bar"],
+        C_under=s["C_under"],
+        mu=s["mu"],
+        k_grad=s["k_grad"],
+        period=dt,
+        min_dwell=s["min_dwell"],
+    )
+    return Supervisor(build_tasks(sc), build_cost(sc), cfg, sc.robot)
+
+
+def build_handover(sc: ExchangeScenario) -> HandoverConfig:
+    """Phase 2 of the exchange (``[handover]``): the takers with frictional contacts."""
+    h = sc.data.values["handover"]
+    takers = tuple(int(k) - 1 for k in np.asarray(h["takers"]).ravel())
+    fingers = tuple(
+        ExtendedFinger(
+            sc.fingers[i].frame, sc.surface, "hard_friction", sc.pad, name=sc.fingers[i].name
+        )
+        for i in takers
+    )
+    return HandoverConfig(
+        start=h["start"],
+        transfer_time=h["transfer_time"],
+        taker_force=h["taker_force"],
+        retreat_distance=h["retreat_distance"],
+        takers=takers,
+        taker_fingers=fingers,
+    )
+
+
+def build_controller(
+    sc: ExchangeScenario, *, secondary: bool = True, handover: bool = True
+) -> TwoStageController:
+    """The paper's controller for the scenario, reset to its initial state.
+
+    Args:
+        sc: The scenario.
+        secondary: With the secondary tasks and the supervisor of sections 3.1-4 (otherwise
+            the main task of eq. 15 alone).
+        handover: With phase 2 (the takers take the load, the givers release).
+    """
     ctrl = TwoStageController(
         sc.robot,
         sc.fingers,
@@ -450,9 +593,18 @@ def build_controller(sc: ExchangeScenario) -> TwoStageController:
         nominal_forces=sc.desired_forces,
         approach_xi=sc.grasp.eta[:, : sc.robot.space.dim_xi],
         config=controller_config(sc),
+        supervisor=build_supervisor(sc) if secondary else None,
+        handover=build_handover(sc) if handover else None,
     )
     ctrl.reset(sc.initial, sc.object_position, sc.object_rotation, sc.initial_forces)
     return ctrl
+
+
+def run_duration(sc: ExchangeScenario, *, handover: bool = True) -> float:
+    """Simulated time of a run [s]: phase 1 (the paper's 4 s), plus phase 2 with the handover."""
+    return float(
+        sc.data.values["handover"]["end"] if handover else sc.data.values["simulation"]["duration"]
+    )
 
 
 def build_plant(sc: ExchangeScenario, *, seed: int | None = None) -> Plant:
@@ -462,11 +614,11 @@ def build_plant(sc: ExchangeScenario, *, seed: int | None = None) -> Plant:
         TipContact(
             f.frame,
             f.pad,
-            friction=float(p["friction"]) if f.contact_type.has_friction else 0.0,
+            friction=float(p["friction"][i]),
             tangential_stiffness=p["tangential_stiffness"],
             tangential_damping=p["tangential_damping"],
         )
-        for f in sc.fingers
+        for i, f in enumerate(sc.fingers)
     ]
     plant = Plant(
         sc.robot,
@@ -481,8 +633,30 @@ def build_plant(sc: ExchangeScenario, *, seed: int | None = None) -> Plant:
     return plant
 
 
-CONTROLLERS = {"projection": build_controller}
-"""First-stage controllers by name: ``projection`` is the paper's analytical law."""
+@dataclass(frozen=True)
+class ControllerChoice:
+    """A first-stage controller of the exchange: how to build it and whether it runs phase 2."""
+
+    build: Callable[[ExchangeScenario], Any]
+    handover: bool
+    description: str
+
+
+CONTROLLERS: dict[str, ControllerChoice] = {
+    "projection": ControllerChoice(
+        build_controller,
+        True,
+        "the paper's analytical law: eq. (15), the stack of eq. (17), the supervisor of section 4; "
+        "both phases of the exchange",
+    ),
+    "main-task": ControllerChoice(
+        lambda sc: build_controller(sc, secondary=False, handover=False),
+        False,
+        "eq. (15) alone (no secondary tasks, no handover): "
+        "tips 1-2 hold, tips 3-4 come into contact",
+    ),
+}
+"""First-stage controllers by name."""
 
 
 def run_exchange(
@@ -501,7 +675,8 @@ def run_exchange(
         sc: The scenario (default: the shipped one).
         controller: Name of the first-stage controller (see :data:`CONTROLLERS`).
         out: Output directory for ``run.npz``, ``summary.json`` and the figures.
-        duration: Simulated time [s] (default: the scenario's, 4 s).
+        duration: Simulated time [s] (default: phase 1 and, when the controller runs it,
+            phase 2, until ``handover.end``).
         seed: Sensor-noise seed (default: the scenario's).
         progress: Show a progress bar.
         figures: Write the PNG figures (with ``out``).
@@ -511,24 +686,32 @@ def run_exchange(
     """
     sc = load_exchange() if sc is None else sc
     try:
-        make = CONTROLLERS[controller]
+        choice = CONTROLLERS[controller]
     except KeyError:
         raise UnknownNameError("controller", controller, CONTROLLERS) from None
-    sim_cfg = sc.data.values["simulation"]
-    dt = float(sim_cfg["step"])
-    T = float(sim_cfg["duration"]) if duration is None else float(duration)
+    dt = float(sc.data.values["simulation"]["step"])
+    T = run_duration(sc, handover=choice.handover) if duration is None else float(duration)
     plant = build_plant(sc, seed=seed)
-    ctrl = make(sc)
+    ctrl = choice.build(sc)
     record = run_closed_loop(
         plant, ctrl, RunSettings(T, dt, progress=progress, description=f"{sc.name} ({controller})")
     )
-    record.summary = summarise(
-        record, controller=controller, scenario=sc.name, dt=dt, holding=sc.holding
-    ) | {"seed": int(plant_seed(sc) if seed is None else seed)}
+    lo, hi = sc.data.values["tasks"]["safe_joint_range"]
+    record.summary = (
+        summarise(record, controller=controller, scenario=sc.name, dt=dt, holding=sc.holding)
+        | summarise_tasks(
+            record,
+            sc.robot,
+            safe_range=(lo, hi),
+            phase1_end=float(sc.data.values["handover"]["start"]),
+        )
+        | {"seed": int(plant_seed(sc) if seed is None else seed)}
+    )
     if out is not None:
         record.save(out)
         if figures:
-            save_figures(record, sc.robot, sc.surface, out)
+            w_bar = float(sc.data.values["tasks"]["manipulability_threshold"])
+            save_figures(record, sc.robot, sc.surface, out, manipulability_threshold=w_bar)
     return record
 
 

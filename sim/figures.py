@@ -1,5 +1,7 @@
-"""Figures of a run, after the paper's: snapshots of the system (Fig. 4), the object pose errors
-of each extended finger (Fig. 7) and the fingertip force errors (Fig. 8)."""
+"""Figures of a run, after the paper's: snapshots of the system (Fig. 4), the frictionless
+equilibrium residuals (Fig. 5), manipulability and palm distance (Fig. 6), the object pose errors
+of each extended finger (Fig. 7), the fingertip force errors (Fig. 8), and the stack of active
+tasks over time."""
 
 from __future__ import annotations
 
@@ -21,7 +23,15 @@ from sim.record import RunRecord
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["plot_force_errors", "plot_pose_errors", "plot_snapshots", "save_figures"]
+__all__ = [
+    "plot_force_errors",
+    "plot_manipulability",
+    "plot_pose_errors",
+    "plot_residuals",
+    "plot_snapshots",
+    "plot_task_stack",
+    "save_figures",
+]
 
 _COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
 
@@ -124,18 +134,97 @@ def plot_force_errors(record: RunRecord) -> plt.Figure:
     return fig
 
 
+def _task(record: RunRecord, name: str) -> FloatArray | None:
+    if "task_names" not in record:
+        return None
+    names = [str(n) for n in record["task_names"]]
+    return record["task_sigma"][:, names.index(name)] if name in names else None
+
+
+def plot_residuals(record: RunRecord) -> plt.Figure:
+    """Frictionless force and moment residuals ``eps_f``, ``eps_m`` (eqs. 25-26, like Fig. 5)."""
+    t = record["t"]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    titles = (("eps_f", "force residual"), ("eps_m", "moment residual"))
+    for ax, (name, label) in zip(axes, titles, strict=True):
+        v = _task(record, name)
+        if v is not None:
+            ax.semilogy(t, np.where(v > 0, v, np.nan), color="tab:blue")
+        ax.set(xlabel="t [s]", ylabel=name, title=f"{label} ({name})")
+        ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    return fig
+
+
+def plot_manipulability(record: RunRecord, threshold: float | None = None) -> plt.Figure:
+    """Manipulability of each finger (eq. 29) and the palm-distance tasks ``sigma_P`` (eq. 32),
+    like Fig. 6."""
+    t = record["t"]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    w = record["manipulability"]
+    for i in range(w.shape[1]):
+        a1.plot(t, w[:, i], color=_COLOURS[i % len(_COLOURS)], label=f"finger {i + 1}")
+    if threshold is not None:
+        a1.axhline(threshold, color="k", ls="--", lw=1, label="w_bar")
+    a1.set(xlabel="t [s]", ylabel="w", title="manipulability")
+    a1.legend(fontsize=8)
+    if "task_names" in record:
+        for k, name in enumerate(str(n) for n in record["task_names"]):
+            if name.startswith("palm_distance"):
+                label = name.replace("palm_distance_", "")
+                a2.plot(
+                    t, record["task_sigma"][:, k], color=_COLOURS[k % len(_COLOURS)], label=label
+                )
+        a2.legend(fontsize=8)
+    a2.set(xlabel="t [s]", ylabel="sigma_P", title="palm-object distance task")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_task_stack(record: RunRecord) -> plt.Figure:
+    """The transition gains ``rho`` of every task over time (the stack of section 4)."""
+    t = record["t"]
+    names = [str(n) for n in record["task_names"]]
+    rho = record["task_rho"]
+    fig, ax = plt.subplots(figsize=(10, 0.45 * len(names) + 1.2))
+    extent = (float(t[0]), float(t[-1]), len(names) - 0.5, -0.5)
+    ax.imshow(
+        rho.T, aspect="auto", interpolation="nearest", cmap="Greens", vmin=0, vmax=1, extent=extent
+    )
+    ax.set_yticks(range(len(names)), names, fontsize=8)
+    ax.set(xlabel="t [s]", title="stack of tasks: transition gain rho (white: out of the stack)")
+    fig.tight_layout()
+    return fig
+
+
 def save_figures(
-    record: RunRecord, robot: RobotModel, surface: Surface, directory: str | Path
+    record: RunRecord,
+    robot: RobotModel,
+    surface: Surface,
+    directory: str | Path,
+    *,
+    manipulability_threshold: float | None = None,
 ) -> list[Path]:
-    """Write ``snapshots.png``, ``pose_errors.png`` and ``force_errors.png``."""
+    """Write ``snapshots.png``, ``pose_errors.png``, ``force_errors.png``,
+    ``manipulability.png`` and, for runs with secondary tasks, ``residuals.png`` and
+    ``task_stack.png``."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     out = []
-    for name, fig in (
+    figures = [
         ("snapshots.png", plot_snapshots(record, robot, surface)),
         ("pose_errors.png", plot_pose_errors(record)),
         ("force_errors.png", plot_force_errors(record)),
-    ):
+        ("manipulability.png", plot_manipulability(record, manipulability_threshold)),
+    ]
+    if "task_names" in record:
+        figures += [
+            ("residuals.png", plot_residuals(record)),
+            ("task_stack.png", plot_task_stack(record)),
+        ]
+    for name, fig in figures:
         path = d / name
         fig.savefig(path, dpi=110)
         plt.close(fig)

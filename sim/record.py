@@ -26,6 +26,25 @@ channel                     shape                meaning
 ``friction_demand``         (n,)                 tangential/normal ratio the holders need
 ``tick_time``               (n,)                 controller time per tick [s] (wall clock)
 ``plant_time``              (n,)                 plant time per step [s] (wall clock)
+``manipulability``          (n, N)               ``w_i`` of each finger (eq. 29)
+``phase``                   (n,)                 controller phase (``"phase 1"``, ...)
+``event_t``                 (m,)                 time of each supervisor/handover event [s]
+``event_kind``              (m,)                 ``inserted``/``removed``/``contact``/...
+``event_task``              (m,)                 the task or finger concerned
+``event_reason``            (m,)                 why (e.g. ``"eq. (21): ..."``)
+==========================  ===================  ==============================================
+
+With secondary tasks (the projection controller) also:
+
+==========================  ===================  ==============================================
+``task_names``              (h,)                 the supervised tasks, in priority order
+``task_sigma``              (n, h)               task value (first component for vectors)
+``task_rho``                (n, h)               transition weight ``rho_h(t)`` (section 4.2)
+``task_in_stack``           (n, h)               the active-task matrix (lower layer)
+``eps_f``, ``eps_m``        (n,)                 unit equilibrium residuals (eqs. 25-28)
+``sigma_P``                 (n, n_palms)         palm-object distance tasks (eq. 32)
+``C_Sigma``                 (n,)                 constraint cost (eq. 19)
+``C_Sigma_predicted``       (n,)                 its prediction at the next tick (eq. 20)
 ==========================  ===================  ==============================================
 
 The two timing channels are wall-clock measurements and differ between runs; every other

@@ -13,16 +13,18 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 from tqdm import tqdm
 
 from hqp_dex.control.two_stage import TickInfo
+from hqp_dex.robots.robot import RobotModel
 from sim.plant import Plant
 from sim.record import RunRecord
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Controller", "RunSettings", "run_closed_loop", "summarise"]
+__all__ = ["Controller", "RunSettings", "run_closed_loop", "summarise", "summarise_tasks"]
 
 
 class Controller(Protocol):
@@ -86,6 +88,17 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
         if k == 0:  # shapes of the controller's outputs
             ch["eta_d"] = np.zeros((n, *info.eta_d.shape))
             ch["e_o"] = np.zeros((n, *info.e_o.shape))
+            ch["manipulability"] = np.zeros((n, info.manipulability.size))
+            ch["phase"] = np.empty(n, dtype="<U16")
+            sup = info.supervisor
+            if sup is not None:
+                names = [t.name for t in controller.supervisor.tasks]  # type: ignore[attr-defined]
+                ch["task_names"] = np.array(names)
+                ch["task_sigma"] = np.zeros((n, len(names)))
+                ch["task_rho"] = np.zeros((n, len(names)))
+                ch["task_in_stack"] = np.zeros((n, len(names)), dtype=bool)
+                ch["C_Sigma"] = np.zeros(n)
+                ch["C_Sigma_predicted"] = np.zeros(n)
         ch["t"][k] = plant.t
         ch["q"][k] = q
         ch["q_dot"][k] = v
@@ -102,6 +115,15 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
         ch["slipping"][k] = cs.slipping
         ch["e_o"][k] = info.e_o
         ch["friction_demand"][k] = info.friction_demand
+        ch["manipulability"][k] = info.manipulability
+        ch["phase"][k] = info.phase
+        if info.supervisor is not None:
+            s = info.supervisor
+            ch["task_sigma"][k] = [float(v[0]) for v in s.sigma]
+            ch["task_rho"][k] = s.rho
+            ch["task_in_stack"][k] = s.in_stack
+            ch["C_Sigma"][k] = s.C
+            ch["C_Sigma_predicted"][k] = s.C_predicted
         c = clock()
         plant.step(tau, dt)
         ch["plant_time"][k] = clock() - c
@@ -109,7 +131,28 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
         bar.update(1)
     bar.close()
     wall = clock() - wall0
-    return RunRecord(ch, {"wall_time_s": wall})
+    events = [e.as_dict() for e in getattr(controller, "events", [])]
+    if "task_names" in ch:
+        _named_task_channels(ch)
+    ch["event_t"] = np.array([e["t"] for e in events], dtype=float)
+    ch["event_kind"] = np.array([e["kind"] for e in events], dtype=str)
+    ch["event_task"] = np.array([e["task"] for e in events], dtype=str)
+    ch["event_reason"] = np.array([e["reason"] for e in events], dtype=str)
+    return RunRecord(ch, {"wall_time_s": wall, "task_events": events})
+
+
+def _named_task_channels(ch: dict[str, NDArray[Any]]) -> None:
+    """Copy the residuals and palm distances out of ``task_sigma`` under their own names.
+
+    ``eps_f``, ``eps_m`` (n,) and ``sigma_P`` (n, n_palms), NaN when the task does not exist.
+    """
+    names = [str(x) for x in ch["task_names"]]
+    sig = ch["task_sigma"]
+    n = sig.shape[0]
+    for key in ("eps_f", "eps_m"):
+        ch[key] = sig[:, names.index(key)].copy() if key in names else np.full(n, np.nan)
+    palms = [i for i, name in enumerate(names) if name.startswith("palm_distance")]
+    ch["sigma_P"] = sig[:, palms].copy()
 
 
 def _stats_us(x: FloatArray) -> dict[str, float]:
@@ -129,6 +172,7 @@ def summarise(
     holding: tuple[int, ...],
     settle_time: float = 0.5,
     drop_distance: float = 0.05,
+    release_force: float = 1.0,
 ) -> dict[str, Any]:
     """The summary of a run (written as ``summary.json``).
 
@@ -139,9 +183,11 @@ def summarise(
         holding: Indices of the holding tips (for the settled force errors).
         settle_time: Time after which force errors count as settled [s].
         drop_distance: Object position error beyond which the object counts as dropped [m].
+        release_force: Desired force below which a tip is being released [N].
 
     Force errors count only while the tip is in the grasp (``in_grasp``); a contact counts as
-    lost when a tip in the grasp has no pad compression in the plant at a later tick.
+    lost when a tip in the grasp, with a desired force above ``release_force``, has no pad
+    compression in the plant at a later tick.
     """
     t = record["t"]
     pose, pose_d = record["object_pose"], record["object_pose_desired"]
@@ -161,7 +207,8 @@ def summarise(
     for i in range(N):
         if established[i] is None:
             continue
-        after = grasp[:, i] & ~contact[:, i]
+        # a contact in the grasp that should press (not one being released) and does not
+        after = grasp[:, i] & ~contact[:, i] & (fd[:, i] > release_force)
         if after.any():
             lost.append({"tip": i + 1, "t": float(t[np.argmax(after)])})
     late = t >= t[-1] - settle_time
@@ -196,3 +243,53 @@ def summarise(
         "friction_demand_max": float(record["friction_demand"].max()),
         "slip_ticks": [int(v) for v in record["slipping"].sum(axis=0)],
     }
+
+
+def summarise_tasks(
+    record: RunRecord,
+    robot: RobotModel,
+    *,
+    safe_range: tuple[float, float],
+    phase1_end: float,
+) -> dict[str, Any]:
+    """The secondary-task part of the summary (section 5.1 quantities).
+
+    ``eps_f_initial``/``eps_m_initial`` are the residuals when the tasks first apply (every tip
+    in contact); ``..._final`` their values at the end of phase 1 (``phase1_end``), after which
+    the contact points are fixed and the residuals no longer tasks. Joint-limit margins and
+    fingertip distances are those of the plant.
+    """
+    t = record["t"]
+    out: dict[str, Any] = {}
+    if "task_names" in record:
+        names = [str(n) for n in record["task_names"]]
+        sig = record["task_sigma"]
+        before = t < phase1_end
+        for key in ("eps_f", "eps_m"):
+            if key not in names:
+                continue
+            col = sig[:, names.index(key)]
+            ok = np.flatnonzero(~np.isnan(col) & before)
+            out[f"{key}_initial"] = float(col[ok[0]]) if ok.size else math.nan
+            out[f"{key}_final"] = float(col[ok[-1]]) if ok.size else math.nan
+            out[f"{key}_initial_t"] = float(t[ok[0]]) if ok.size else math.nan
+        out["tasks"] = names
+    w = record["manipulability"]
+    out["manipulability_min"] = [float(v) for v in w.min(axis=0)]
+    lo, hi = safe_range
+    q = record["q"]
+    margin = np.minimum(q - lo, hi - q)
+    out["joint_limit_margin_min_rad"] = float(margin.min())
+    out["joint_limit_margin_min_joint"] = robot.joint_names[int(np.argmin(margin.min(axis=0)))]
+    data = robot.model.createData()
+    fids = [robot.frame_id(f) for f in robot.finger_frames]
+    dmin = math.inf
+    for qk in q:
+        pin.framesForwardKinematics(robot.model, data, qk)
+        pts = [data.oMf[f].translation[: robot.space.dim_p] for f in fids]
+        for a in range(len(pts)):
+            for b in range(a + 1, len(pts)):
+                dmin = min(dmin, float(np.linalg.norm(pts[a] - pts[b])))
+    out["finger_distance_min_m"] = dmin
+    out["task_events"] = record.summary.get("task_events", [])
+    return out

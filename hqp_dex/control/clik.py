@@ -87,7 +87,9 @@ class ClosedLoopIK:
         robot: The robot (its model is used for the references ``q_d``).
         fingers: All extended fingers of the task, in tip order; any subset is in the grasp.
         gain: ``K_o`` [1/s], scalar or per twist component ``(t,)``.
-        weight_active, weight_passive: Diagonal of ``W`` for active and passive joints.
+        weight_active: Diagonal of ``W`` for the active joints: a scalar, or one weight per
+            joint ``(nq,)``.
+        weight_passive: Diagonal of ``W`` for the passive joints.
         damping: Optional damping ``lambda`` of the inverse ``(J W^-1 J^T + lambda^2 I)^-1``
             (0: the exact pseudo-inverse of the paper).
     """
@@ -98,7 +100,7 @@ class ClosedLoopIK:
         fingers: Sequence[ExtendedFinger],
         *,
         gain: float | ArrayLike = 50.0,
-        weight_active: float = 1.0,
+        weight_active: float | ArrayLike = 1.0,
         weight_passive: float = 1.0,
         damping: float = 0.0,
     ) -> None:
@@ -109,7 +111,11 @@ class ClosedLoopIK:
         self.gain = np.broadcast_to(np.asarray(gain, dtype=np.float64), (t,)).copy()
         if np.any(self.gain <= 0):
             raise ModelError(f"CLIK gain K_o should be positive but got {self.gain.tolist()}")
-        self.weight_active = float(weight_active)
+        self.weight_active = np.broadcast_to(
+            np.asarray(weight_active, dtype=np.float64), (robot.nq,)
+        ).copy()
+        if np.any(self.weight_active <= 0) or not weight_passive > 0:
+            raise ModelError("CLIK weights should be positive")
         self.weight_passive = float(weight_passive)
         self.damping = float(damping)
         N = len(self.fingers)
@@ -117,7 +123,7 @@ class ClosedLoopIK:
             q=np.zeros(robot.nq), eta=np.zeros((N, self.space.dim_eta)), delta_l=np.zeros(N)
         )
         self.active: tuple[int, ...] = ()
-        self._systems: dict[tuple[int, ...], GraspSystem] = {}
+        self._systems: dict[tuple[tuple[int, int], ...], GraspSystem] = {}
         self._robot_only = np.zeros((0, robot.nq))
         self.e_o = np.full((N, t), np.nan)
 
@@ -128,12 +134,27 @@ class ClosedLoopIK:
         for s in finger_sets:
             self._system(tuple(sorted(s)))
 
-    def _system(self, key: tuple[int, ...]) -> GraspSystem:
+    def _system(self, active: tuple[int, ...]) -> GraspSystem:
+        key = tuple((i, id(self.fingers[i])) for i in active)
         sys_ = self._systems.get(key)
         if sys_ is None:
-            sys_ = GraspSystem(self.robot, [self.fingers[i] for i in key])
+            sys_ = GraspSystem(self.robot, [self.fingers[i] for i in active])
             self._systems[key] = sys_
         return sys_
+
+    def set_finger(self, i: int, finger: ExtendedFinger) -> None:
+        """Replace finger ``i`` (e.g. the same finger with another contact type). Its full
+        contact variables are kept, so the references do not jump; which of them are passive
+        joints follows the new contact type."""
+        if finger.frame != self.fingers[i].frame:
+            raise ModelError(
+                f"finger {i}: expected frame {self.fingers[i].frame!r} but got {finger.frame!r}"
+            )
+        fingers = list(self.fingers)
+        fingers[i] = finger
+        self.fingers = tuple(fingers)
+        if self.active:
+            self._system(self.active)
 
     def reset(
         self, q_d: ArrayLike, eta_d: ArrayLike, delta_l_d: ArrayLike, active: Sequence[int]
@@ -162,7 +183,7 @@ class ClosedLoopIK:
     @property
     def system(self) -> GraspSystem | None:
         """The grasp system of the fingers currently in the grasp (``None`` if none)."""
-        return self._systems[self.active] if self.active else None
+        return self._system(self.active) if self.active else None
 
     # ------------------------------------------------------------------ per tick
 
@@ -180,9 +201,7 @@ class ClosedLoopIK:
         k = sys_.evaluate(sub)
         Jt = k.J_tilde
         n = Jt.shape[1]
-        w = np.empty(n)
-        w[:nq] = 1.0 / self.weight_active
-        w[nq:] = 1.0 / self.weight_passive
+        w = self.inverse_weights(n)
         rhs = np.empty(sys_.N * t)
         e = np.empty(t)
         for a, i in enumerate(self.active):
@@ -197,6 +216,13 @@ class ClosedLoopIK:
         J_pinv: FloatArray = np.asarray(np.linalg.solve(A, JW).T, dtype=np.float64)
         N_o: FloatArray = np.eye(n) - J_pinv @ Jt
         return ClikTerms(self.active, sys_, Jt, J_pinv, N_o, self.e_o, J_pinv @ rhs, k)
+
+    def inverse_weights(self, n: int) -> FloatArray:
+        """Diagonal of ``W^-1`` over ``q~`` of size ``n`` (``nq`` active, then passive)."""
+        w = np.empty(n)
+        w[: self.robot.nq] = 1.0 / self.weight_active
+        w[self.robot.nq :] = 1.0 / self.weight_passive
+        return w
 
     def integrate(self, qtilde_dot: FloatArray, dt: float) -> None:
         """Advance the references: ``q_d += dt q_dot_d`` and the passive joints of the grasp."""

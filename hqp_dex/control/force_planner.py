@@ -51,7 +51,7 @@ def plan_holding_forces(
     external_force: FloatArray,
     external_moment: float,
     *,
-    f_min: float = 0.0,
+    f_min: float | FloatArray = 0.0,
 ) -> HoldingForcePlan:
     """Plan the normal forces of planar holding tips.
 
@@ -62,7 +62,7 @@ def plan_holding_forces(
         nominal: Nominal (grip) normal forces [N], ``(h,)``.
         external_force: Sum of the other forces on the object (weight included) [N], ``(2,)``.
         external_moment: Their moment about ``origin`` [N m].
-        f_min: Lower bound of the planned normal forces [N].
+        f_min: Lower bound of the planned normal forces [N] (scalar or per tip ``(h,)``).
     """
     h = points.shape[0]
     r = points - origin

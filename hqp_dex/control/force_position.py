@@ -105,6 +105,7 @@ class ParallelForcePosition:
         dt: float,
         integral_projector: FloatArray | None = None,
         tangential_desired: FloatArray | None = None,
+        q_dot_d: FloatArray | None = None,
     ) -> FloatArray:
         """Joint torques [N m], ``(nq,)``.
 
@@ -121,6 +122,9 @@ class ParallelForcePosition:
                 :class:`~hqp_dex.control.two_stage.TwoStageController` for its use.
             tangential_desired: Optional planned tangential forces [N], ``(N,)``, along
                 ``t_i = (-n_y, n_x)`` (planar), added to the feedforward ``f_di``.
+            q_dot_d: Optional reference joint velocities [rad/s] (the first stage's): the
+                damping then acts on the velocity error ``q_dot_d - q_dot`` (eq. 16 as printed:
+                ``q_dot_d = 0``), which removes the lag of a pure damper on moving references.
         """
         g = self.gains
         robot = self.robot
@@ -134,7 +138,8 @@ class ParallelForcePosition:
         pin.framesForwardKinematics(model, ref, q_d)
         tau = np.array(grav)
         o = self.other_joints
-        tau[o] += g.trunk_kp * (q_d[o] - q[o]) - g.trunk_kd * q_dot[o]
+        v_err = -q_dot if q_dot_d is None else q_dot_d - q_dot
+        tau[o] += g.trunk_kp * (q_d[o] - q[o]) + g.trunk_kd * v_err[o]
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         df_all = np.where(force_controlled, f_desired - f_measured, 0.0)
         if integral_projector is None:
@@ -159,7 +164,7 @@ class ParallelForcePosition:
             jj = self.finger_joints[i]
             J6 = pin.getFrameJacobian(model, data, fid, lwa)
             J = J6[:d][:, jj]
-            tau[jj] += J.T @ F - g.k_d * q_dot[jj]
+            tau[jj] += J.T @ F + g.k_d * v_err[jj]
             if g.trunk_force_feedforward and force_controlled[i]:
                 tau[o] += J6[:d][:, o].T @ f_ff
         return tau

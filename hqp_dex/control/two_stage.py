@@ -1,19 +1,24 @@
-"""The two-stage controller of section 3: first stage eq. (15), second stage eq. (16).
+"""The two-stage controller of sections 3-4: first stage eq. (15)/(17) with the supervisor of
+section 4, second stage eq. (16), and the phases of the object exchange.
 
 Every control tick (period ``dt``, zero-order hold on the torques):
 
-1. *Contact detection.* A free fingertip whose measured normal force exceeds the threshold
-   joins the grasp as an extended finger; its contact variables are those of its reference
-   configuration against the desired object pose (closest point), its pad compression
-   ``delta_l_d = f_d / k``.
-2. *Force planning.* The desired normal forces of the holding tips balance the object's weight
-   and the measured forces of the other tips in contact (:mod:`hqp_dex.control.force_planner`);
-   the other tips in contact keep their small nominal force.
-3. *First stage* (eq. 15): ``q~_dot = J~^+ G^T (v~_od + K_o e~_o) + N_o sigma`` over the fingers in
-   the grasp, where ``sigma`` moves the free fingertips towards their contact points (speed
-   limited), and the references ``(q_d, eta_d)`` are integrated.
-4. *Second stage* (eq. 16) on the finger joints, joint PD on the others, from the references,
-   the measured joints and the measured forces.
+1. *Contact detection.* An approaching fingertip whose measured normal force exceeds the
+   threshold joins the grasp as an extended finger; its contact variables are those of its
+   reference configuration against the desired object pose (closest point), its pad
+   compression ``delta_l_d = f_d / k``.
+2. *Phases* (optional handover, beyond the paper): at ``handover.start`` the takers switch to
+   frictional contacts (their contact points are then constant) and the load is transferred
+   from the givers to them (desired forces ramped over ``transfer_time``); then the givers leave
+   the grasp and retreat along their contact normals.
+3. *Force planning.* The desired normal (and tangential) forces of the holding tips balance the
+   object's weight and the measured forces of the other tips in contact
+   (:mod:`hqp_dex.control.force_planner`); the other tips in contact keep their nominal force.
+4. *First stage.* ``J~^+ G^T (v~_od + K_o e~_o)`` (eq. 15), the motion of the free tips (approach
+   or retreat) in its null space, then — with a supervisor — the secondary tasks by the complete
+   law of section 4.2 under the three-layer supervisor (eqs. 17-24). The references
+   ``(q_d, eta_d)`` are integrated.
+5. *Second stage* (eq. 16) on the finger joints, joint PD on the others.
 
 The integral of the force errors of the holding tips acts only on their *internal* (squeezing)
 component: the projection onto the null space of the map from their normal forces to the
@@ -37,11 +42,14 @@ from hqp_dex.contact import ExtendedFinger, GraspKinematics, GraspState
 from hqp_dex.control.clik import ClosedLoopIK
 from hqp_dex.control.force_planner import plan_holding_forces
 from hqp_dex.control.force_position import ForcePositionGains, ParallelForcePosition
+from hqp_dex.control.supervisor import Supervisor, SupervisorTick, TaskEvent
 from hqp_dex.robots.robot import RobotModel
+from hqp_dex.tasks.manipulability import manipulability
+from hqp_dex.tasks.task import TaskContext
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["ControllerConfig", "TickInfo", "TwoStageController"]
+__all__ = ["ControllerConfig", "HandoverConfig", "TickInfo", "TwoStageController"]
 
 
 @dataclass(frozen=True)
@@ -50,12 +58,22 @@ class ControllerConfig:
 
     Attributes:
         clik_gain: ``K_o`` of eq. (15) [1/s].
-        weight_active, weight_passive: Diagonal of ``W`` of the weighted pseudo-inverse.
+        weight_finger, weight_trunk, weight_passive: Diagonal of ``W`` of the weighted
+            pseudo-inverse for the finger joints, the other active joints (trunks) and the
+            passive joints.
         approach_gain: Gain of the approach of free tips [1/s]: their speed is this gain times
-            their distance to the contact point ...
+            their distance to the guard zone of the contact point ...
         approach_speed: ... at most this [m/s] ...
         contact_speed: ... and at least this [m/s], so that the tips touch gently but surely.
-        contact_threshold: Measured force at which a free tip joins the grasp [N].
+        guard_distance: Width of the guard zone before the contact point, crossed at
+            ``contact_speed`` [m] (a guarded move).
+        contact_threshold: Measured force at which a free tip joins the grasp [N] ...
+        contact_ticks: ... when it has exceeded it for this many consecutive ticks (a bounce
+            at the first touch does not make a contact).
+        settle_time: Time after joining before a contact counts as settled [s]; tasks that
+            slide contact points wait for it.
+        velocity_feedforward: Whether the second stage damps the velocity error
+            ``q_dot_d - q_dot`` rather than ``q_dot`` alone (see ``ParallelForcePosition``).
         approach_depth: How far beyond the surface (pad compression) the approach aims, so
             that the tips touch while still moving [m].
         min_force: Lower bound of the planned forces of the holding tips [N].
@@ -63,15 +81,42 @@ class ControllerConfig:
     """
 
     clik_gain: float = 50.0
-    weight_active: float = 1.0
+    weight_finger: float = 1.0
+    weight_trunk: float = 1.0
     weight_passive: float = 1.0
     approach_gain: float = 5.0
     approach_speed: float = 0.1
     contact_speed: float = 2e-3
+    guard_distance: float = 0.0
     contact_threshold: float = 0.2
+    contact_ticks: int = 3
+    settle_time: float = 0.0
+    velocity_feedforward: bool = False
     approach_depth: float = 2e-3
     min_force: float = 2.0
     gains: ForcePositionGains = field(default_factory=ForcePositionGains)
+
+
+@dataclass(frozen=True)
+class HandoverConfig:
+    """The exchange's second phase (beyond the paper).
+
+    Attributes:
+        start: When the load transfer starts [s] (the end of the paper's phase 1).
+        transfer_time: Duration of the force ramps [s].
+        taker_force: Nominal grip of the takers once they hold the object [N].
+        retreat_distance: How far the givers' tips retreat along their normals [m].
+        takers: Indices of the tips that take the object over.
+        taker_fingers: The takers' extended fingers with frictional contacts (their contact
+            points constant), used from ``start`` on.
+    """
+
+    start: float
+    transfer_time: float
+    taker_force: float
+    retreat_distance: float
+    takers: tuple[int, ...]
+    taker_fingers: tuple[ExtendedFinger, ...]
 
 
 @dataclass
@@ -86,6 +131,10 @@ class TickInfo:
         e_o: Per-finger object pose errors of eq. (15) (NaN out of the grasp), ``(N, t)``.
         qtilde_dot: First-stage velocity over ``(q, eta)`` of the grasp.
         friction_demand: Tangential-to-normal force ratio the holding tips need.
+        phase: ``"phase 1"``, ``"transfer"`` or ``"released"``.
+        manipulability: ``w_i`` of every finger at the references (eq. 29), ``(N,)``.
+        supervisor: The supervisor's tick (``None`` without secondary tasks).
+        events: Task and phase events of this tick.
     """
 
     q_d: FloatArray
@@ -95,16 +144,20 @@ class TickInfo:
     e_o: FloatArray
     qtilde_dot: FloatArray
     friction_demand: float
+    phase: str = "phase 1"
+    manipulability: FloatArray = field(default_factory=lambda: np.zeros(0))
+    supervisor: SupervisorTick | None = None
+    events: list[TaskEvent] = field(default_factory=list)
 
 
 class TwoStageController:
-    """Eqs. (15)-(16) on a robot holding an object with some tips while others approach.
+    """Eqs. (15)-(17) and (16) on a robot holding an object, with the supervisor of section 4.
 
     Args:
         robot: The robot.
-        fingers: All extended fingers, in tip order.
-        holding: Indices of the tips that hold the object with friction (their forces are
-            planned online).
+        fingers: All extended fingers, in tip order (their contact types during phase 1).
+        holding: Indices of the tips that hold the object with friction at the start (their
+            forces are planned online).
         object_mass: Mass of the object [kg] (its weight enters the force plan).
         gravity: Gravity [m/s^2], ``(d,)``.
         nominal_forces: Nominal normal force of every tip [N], ``(N,)``: the grip level of the
@@ -112,6 +165,8 @@ class TwoStageController:
         approach_xi: Chart coordinates of the contact points the free tips approach,
             ``(N, dim_xi)`` (rows of holding tips unused).
         config: Gains and thresholds.
+        supervisor: The secondary tasks and their supervisor (``None``: eq. 15 alone).
+        handover: The second phase (``None``: phase 1 only).
     """
 
     def __init__(
@@ -125,6 +180,8 @@ class TwoStageController:
         nominal_forces: ArrayLike,
         approach_xi: ArrayLike,
         config: ControllerConfig,
+        supervisor: Supervisor | None = None,
+        handover: HandoverConfig | None = None,
     ) -> None:
         self.robot = robot
         self.fingers = tuple(fingers)
@@ -137,34 +194,60 @@ class TwoStageController:
         self.nominal = as_array("nominal_forces", nominal_forces, (self.N,)).copy()
         self.approach_xi = as_array("approach_xi", approach_xi, (self.N, self.space.dim_xi)).copy()
         self.config = config
+        self.supervisor = supervisor
+        self.handover = handover
         self.clik = ClosedLoopIK(
             robot,
             self.fingers,
             gain=config.clik_gain,
-            weight_active=config.weight_active,
+            weight_active=self._joint_weights(robot, config),
             weight_passive=config.weight_passive,
         )
-        # every finger set the task can reach: the holders plus any subset of the others
+        # every finger set of phase 1: the holders plus any subset of the others
         sets = []
         for mask in range(2 ** len(self.others)):
             extra = [o for k, o in enumerate(self.others) if mask >> k & 1]
             sets.append([*self.holding, *extra])
         self.clik.prepare(sets)
         self.second = ParallelForcePosition(robot, [f.frame for f in self.fingers], config.gains)
-        self.p_d = np.zeros(self.space.dim_p)
-        self.R_d = np.eye(self.space.dim_p)
+        d = self.space.dim_p
+        self.p_d = np.zeros(d)
+        self.R_d = np.eye(d)
         self.v_od = np.zeros(self.space.dim_twist)
         self.force_desired = self.nominal.copy()
         self.tangential_desired = np.zeros(self.N)
         self.in_grasp = np.zeros(self.N, dtype=bool)
-        self._normals = np.zeros((self.N, self.space.dim_p))
-        self._points = np.zeros((self.N, self.space.dim_p))
-        self._targets = np.zeros((self.N, self.space.dim_p))
-        self._touch = np.zeros((self.N, self.space.dim_p))
+        self.mode = ["grasp" if i in self.holding else "approach" for i in range(self.N)]
+        self.holders: tuple[int, ...] = self.holding
+        self.phase = "phase 1"
+        self.t = 0.0
+        self.events: list[TaskEvent] = []
+        self._f_min = np.full(self.N, config.min_force)
+        self._normals = np.zeros((self.N, d))
+        self._points = np.zeros((self.N, d))
+        self._targets = np.zeros((self.N, d))
+        self._touch = np.zeros((self.N, d))
         self._demand = 0.0
-        self._qtd = np.zeros(0)
         self._P = np.eye(self.N)
         self._dt = 1e-3
+        self._w = np.zeros(self.N)
+        self._touching = np.zeros(self.N, dtype=np.int64)
+        self._joined = np.full(self.N, -np.inf)
+        self._f_transfer_start = self.nominal.copy()
+        self._ft_transfer_start = np.zeros(self.N)
+
+    @staticmethod
+    def _joint_weights(robot: RobotModel, config: ControllerConfig) -> FloatArray:
+        """``weight_finger`` on the joints between a palm and a fingertip, ``weight_trunk``
+        on the others."""
+        w = np.full(robot.nq, config.weight_trunk)
+        palms = [set(robot.chain(p).tolist()) for p in robot.palm_frames]
+        for tip in robot.finger_frames:
+            chain = set(robot.chain(tip).tolist())
+            own = [c for c in palms if c <= chain]
+            below = max(own, key=len) if own else set()
+            w[sorted(chain - below)] = config.weight_finger
+        return w
 
     # ------------------------------------------------------------------ set-up
 
@@ -178,8 +261,9 @@ class TwoStageController:
         self.p_d = as_array("p_d", p_d, (d,)).copy()
         self.R_d = as_array("R_d", R_d, (d, d)).copy()
         f = as_array("forces", forces, (self.N,))
+        h = list(self.holding)
         self.force_desired[:] = self.nominal
-        self.force_desired[list(self.holding)] = f[list(self.holding)]
+        self.force_desired[h] = f[h]
         dl = np.array(
             [
                 fi.pad.compression_for_force(float(self.force_desired[i]))
@@ -188,7 +272,14 @@ class TwoStageController:
         )
         self.clik.reset(reference.q, reference.eta, dl, self.holding)
         self.in_grasp[:] = False
-        self.in_grasp[list(self.holding)] = True
+        self.in_grasp[h] = True
+        self.mode = ["grasp" if i in self.holding else "approach" for i in range(self.N)]
+        self.holders = self.holding
+        self.phase = "phase 1"
+        self.t = 0.0
+        self.events = []
+        self._touching[:] = 0
+        self._joined[:] = np.where(self.in_grasp, 0.0, -np.inf)
         self.second.reset()
         for i in self.others:
             fi = self.fingers[i]
@@ -206,21 +297,55 @@ class TwoStageController:
         """One control tick: torques [N m] ``(nq,)`` and what the tick computed."""
         cfg = self.config
         self._dt = dt
-        # 1. free tips that touched join the grasp
-        for i in self.others:
-            if not self.in_grasp[i] and f_measured[i] > cfg.contact_threshold:
+        t = self.t
+        events: list[TaskEvent] = []
+        # 1. approaching tips that touched join the grasp
+        for i in range(self.N):
+            if self.mode[i] != "approach":
+                continue
+            touching = f_measured[i] > cfg.contact_threshold
+            self._touching[i] = self._touching[i] + 1 if touching else 0
+            if self._touching[i] >= cfg.contact_ticks:
                 self._activate(i)
-        # 2. desired forces
-        self._plan_forces(f_measured)
+                events.append(
+                    TaskEvent(t, f"f{i + 1}", "contact", f"measured force {f_measured[i]:.3g} N")
+                )
+        # 2. phases of the exchange
+        events += self._schedule(t)
+        # 3. desired forces
+        self._plan_forces(f_measured, t)
         for i in np.flatnonzero(self.in_grasp).tolist():
             self.clik.state.delta_l[i] = self.force_desired[i] / self.fingers[i].pad.stiffness
-        # 3. first stage
+        # 4. first stage
         terms = self.clik.terms(self.p_d, self.R_d, self.v_od)
         self._update_geometry(terms.kinematics)
-        qtd = terms.main + self._approach(terms.main, terms.N_o)
+        free_term, J_free = self._free_motion(terms.main, terms.N_o)
+        main = terms.main + free_term
+        sup_tick = None
+        if self.supervisor is not None:
+            self.robot.update(self.clik.state.q)
+            settled = tuple(i for i in self.clik.active if t - self._joined[i] >= cfg.settle_time)
+            ctx = TaskContext.build(
+                self.robot,
+                self.clik.state.q,
+                self.clik.state.eta,
+                self.clik.fingers,
+                self.clik.active,
+                self.p_d,
+                self.R_d,
+                settled,
+            )
+            J_main = np.vstack([terms.J_tilde, J_free]) if J_free.shape[0] else terms.J_tilde
+            w_inv = self.clik.inverse_weights(ctx.n)
+            sup_tick = self.supervisor.step(t, ctx, J_main, main, w_inv)
+            qtd = sup_tick.qdot
+            events += sup_tick.events
+        else:
+            qtd = main
+        for i, f in enumerate(self.fingers):
+            self._w[i] = manipulability(self.robot, f.frame)[0]
         self.clik.integrate(qtd, dt)
-        self._qtd = qtd
-        # 4. second stage
+        # 5. second stage
         tau = self.second.torques(
             q,
             q_dot,
@@ -232,7 +357,10 @@ class TwoStageController:
             dt,
             integral_projector=self._integral_projector(),
             tangential_desired=self.tangential_desired,
+            q_dot_d=qtd[: self.robot.nq] if cfg.velocity_feedforward else None,
         )
+        self.events += events
+        self.t = t + dt
         info = TickInfo(
             q_d=self.clik.state.q,
             eta_d=self.clik.state.eta,
@@ -241,18 +369,76 @@ class TwoStageController:
             e_o=self.clik.e_o,
             qtilde_dot=qtd,
             friction_demand=self._demand,
+            phase=self.phase,
+            manipulability=self._w,
+            supervisor=sup_tick,
+            events=events,
         )
         return tau, info
 
     # ------------------------------------------------------------------ internals
 
     def _activate(self, i: int) -> None:
-        fi = self.fingers[i]
+        fi = self.clik.fingers[i]
         self.robot.update(self.clik.state.q)
         p_f, R_f = self.robot.frame_pose(fi.frame)
         eta, _ = fi.contact_variables(p_f, R_f, self.p_d, self.R_d, self.approach_xi[i])
         self.clik.activate(i, eta, fi.pad.compression_for_force(float(self.nominal[i])))
         self.in_grasp[i] = True
+        self.mode[i] = "grasp"
+        self._joined[i] = self.t
+
+    def _schedule(self, t: float) -> list[TaskEvent]:
+        """Phase changes of the handover: transfer of the load, then release of the givers."""
+        ho = self.handover
+        if ho is None:
+            return []
+        out = []
+        if self.phase == "phase 1" and t >= ho.start and all(self.in_grasp[list(ho.takers)]):
+            for i, f in zip(ho.takers, ho.taker_fingers, strict=True):
+                self.clik.set_finger(i, f)
+            # the takers balance the object; the givers' forces are ramped down from their plan
+            self.holders = tuple(ho.takers)
+            self._f_transfer_start = self.force_desired.copy()
+            self._ft_transfer_start = self.tangential_desired.copy()
+            self.phase = "transfer"
+            out.append(TaskEvent(t, "handover", "transfer", "takers switch to frictional contacts"))
+        elif self.phase == "transfer" and t >= ho.start + ho.transfer_time:
+            givers = [i for i in self.holding if i not in ho.takers]
+            self.robot.update(self.clik.state.q)
+            for i in givers:
+                self.clik.deactivate(i)
+                self.in_grasp[i] = False
+                self.mode[i] = "retreat"
+                p, _ = self.robot.frame_pose(self.fingers[i].frame)
+                self._targets[i] = p + ho.retreat_distance * self._normals[i]
+                self._touch[i] = self._targets[i]
+                self.force_desired[i] = 0.0
+                self.tangential_desired[i] = 0.0
+            self.holders = tuple(ho.takers)
+            self.phase = "released"
+            out.append(
+                TaskEvent(
+                    t, "handover", "release", f"givers {[g + 1 for g in givers]} leave the grasp"
+                )
+            )
+        return out
+
+    def _nominal(self, t: float) -> FloatArray:
+        """Nominal forces at ``t``: during the transfer the givers' forces ramp from their
+        planned values to zero and the takers' grip from its contact level to
+        ``taker_force`` (smoothstep ramps)."""
+        ho = self.handover
+        nom = self.nominal.copy()
+        if ho is None or self.phase == "phase 1":
+            return nom
+        s = self._ramp(t)
+        for i in self.holding:
+            if i not in ho.takers:
+                nom[i] = self._f_transfer_start[i] * (1.0 - s)
+        for i in ho.takers:
+            nom[i] = self.nominal[i] + (ho.taker_force - self.nominal[i]) * s
+        return nom
 
     def _update_geometry(self, k: GraspKinematics | None = None) -> None:
         """Contact points and normals of the fingers in the grasp from the references."""
@@ -264,34 +450,58 @@ class TwoStageController:
             self._points[i] = k.contact_points[a]
             self._normals[i] = k.normals[a]
 
-    def _plan_forces(self, f_measured: FloatArray) -> None:
+    def _plan_forces(self, f_measured: FloatArray, t: float) -> None:
+        """Desired forces: the holders balance the weight and the other tips' forces (the
+        measured normal forces of the tips in contact, the prescribed ramps of the givers
+        during the transfer, tangential parts included)."""
         F = self.object_mass * self.gravity
         M = 0.0
-        for i in self.others:
-            if self.in_grasp[i]:
-                f = -max(float(f_measured[i]), 0.0) * self._normals[i]
-                r = self._points[i] - self.p_d
-                F = F + f
-                M += r[0] * f[1] - r[1] * f[0]
-        h = list(self.holding)
+        holders = set(self.holders)
+        nominal = self._nominal(t)
+        ramp = self._ramp(t)
+        for i in range(self.N):
+            if not self.in_grasp[i] or i in holders:
+                continue
+            n = self._normals[i]
+            if self._is_giver(i):
+                self.force_desired[i] = nominal[i]
+                self.tangential_desired[i] = self._ft_transfer_start[i] * (1.0 - ramp)
+                f = -self.force_desired[i] * n + self.tangential_desired[i] * np.array(
+                    [-n[1], n[0]]
+                )
+            else:
+                self.force_desired[i] = nominal[i]
+                f = -max(float(f_measured[i]), 0.0) * n
+            r = self._points[i] - self.p_d
+            F = F + f
+            M += r[0] * f[1] - r[1] * f[0]
+        h = list(self.holders)
         plan = plan_holding_forces(
-            self._points[h],
-            self._normals[h],
-            self.p_d,
-            self.nominal[h],
-            F,
-            M,
-            f_min=self.config.min_force,
+            self._points[h], self._normals[h], self.p_d, nominal[h], F, M, f_min=self._f_min[h]
         )
         self.force_desired[h] = plan.normal
         self.tangential_desired[h] = plan.tangential
         self._demand = plan.friction_demand
 
+    def _ramp(self, t: float) -> float:
+        """Transfer progress ``s`` in ``[0, 1]`` (smoothstep; 0 outside the transfer)."""
+        ho = self.handover
+        if ho is None or self.phase == "phase 1":
+            return 0.0
+        x = min(max((t - ho.start) / ho.transfer_time, 0.0), 1.0)
+        return x * x * (3.0 - 2.0 * x)
+
+    def _is_giver(self, i: int) -> bool:
+        ho = self.handover
+        return (
+            ho is not None and self.phase == "transfer" and i in self.holding and i not in ho.takers
+        )
+
     def _integral_projector(self) -> FloatArray:
         """Identity, but on the holding tips: the projector onto their internal forces."""
         P = self._P
         P[:] = np.eye(self.N)
-        h = list(self.holding)
+        h = list(self.holders)
         d = self.space.dim_p
         A = np.zeros((d + self.space.dim_w, len(h)))
         for k, i in enumerate(h):
@@ -305,45 +515,37 @@ class TwoStageController:
         P[np.ix_(h, h)] = Z @ Z.T
         return P
 
-    def _approach(self, main: FloatArray, N_o: FloatArray) -> FloatArray:
-        """``N_o sigma`` moving the free tips' references towards their contact points.
+    def _free_motion(self, main: FloatArray, N_o: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``N_o sigma`` moving the free tips' references towards their targets (approach to
+        the contact points, or retreat), and the free tips' position Jacobians ``J_a``.
 
-        The approach is a task of lower priority than the grasp closure: with ``J_a`` the
-        free tips' position Jacobians and ``v_a`` their (speed-limited) approach velocities,
-        ``N_o sigma = N_o (J_a N_o)^+ (v_a - J_a main)`` (damped), the velocity of the null
-        space of eq. (15) that best realises the approach.
+        The motion is a task of lower priority than the grasp closure: with ``v_a`` the
+        (speed-limited) velocities, ``N_o sigma = N_o (J_a N_o)^+ (v_a - J_a main)`` (damped),
+        the velocity of the null space of eq. (15) that best realises it.
         """
         n = N_o.shape[0]
-        free = [i for i in self.others if not self.in_grasp[i]]
-        if not free:
-            return np.zeros(n)
-        cfg = self.config
+        free = [i for i in range(self.N) if self.mode[i] in ("approach", "retreat")]
         d = self.space.dim_p
-        dt_guard = self._dt
+        if not free:
+            return np.zeros(n), np.zeros((0, n))
+        cfg = self.config
         self.robot.update(self.clik.state.q)
-        rows, vel = [], []
-        for i in free:
-            p, _ = self.robot.frame_pose(self.fingers[i].frame)
+        J = np.zeros((len(free) * d, n))
+        vel = np.zeros(len(free) * d)
+        for k, i in enumerate(free):
+            frame = self.fingers[i].frame
+            p, _ = self.robot.frame_pose(frame)
             to_target = self._targets[i] - p
             dist = float(np.linalg.norm(to_target))
-            speed = cfg.approach_gain * float(np.linalg.norm(self._touch[i] - p))
+            to_touch = float(np.linalg.norm(self._touch[i] - p))
+            guard = cfg.guard_distance if self.mode[i] == "approach" else 0.0
+            speed = cfg.approach_gain * max(to_touch - guard, 0.0)
             speed = min(
-                max(speed, cfg.contact_speed), cfg.approach_speed, dist / max(dt_guard, 1e-9)
+                max(speed, cfg.contact_speed), cfg.approach_speed, dist / max(self._dt, 1e-9)
             )
-            v = to_target * (speed / max(dist, 1e-12))
-            rows.append(self.robot.frame_jacobian(self.fingers[i].frame)[:d])
-            vel.append(v)
-        J = np.zeros((len(rows) * d, n))
-        J[:, : self.robot.nq] = np.vstack(rows)
+            vel[k * d : (k + 1) * d] = to_target * (speed / max(dist, 1e-12))
+            J[k * d : (k + 1) * d, : self.robot.nq] = self.robot.frame_jacobian(frame)[:d]
         JN = J @ N_o
-        lam2 = 1e-6
-        rhs = np.concatenate(vel) - J @ main
-        return N_o @ (JN.T @ np.linalg.solve(JN @ JN.T + lam2 * np.eye(JN.shape[0]), rhs))
-
-    @property
-    def qtilde_dot(self) -> FloatArray:
-        return self._qtd
-
-    def approach_targets(self) -> FloatArray:
-        """Finger-frame targets of the free tips [m], ``(N, d)``."""
-        return self._targets
+        rhs = vel - J @ main
+        term = N_o @ (JN.T @ np.linalg.solve(JN @ JN.T + 1e-6 * np.eye(JN.shape[0]), rhs))
+        return term, J

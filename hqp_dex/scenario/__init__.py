@@ -9,6 +9,7 @@ from hqp_dex.exceptions import ScenarioError
 from hqp_dex.scenario.schema import (
     REQUIRED,
     Choice,
+    Flag,
     Quantity,
     ScenarioData,
     Table,
@@ -22,6 +23,7 @@ __all__ = [
     "DIMENSIONS",
     "REQUIRED",
     "Choice",
+    "Flag",
     "Quantity",
     "ScenarioData",
     "Table",

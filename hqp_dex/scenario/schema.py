@@ -90,10 +90,18 @@ class Choice:
 
 
 @dataclass(frozen=True)
+class Flag:
+    """A boolean (TOML ``true`` / ``false``)."""
+
+    default: Any = REQUIRED
+    doc: str = ""
+
+
+@dataclass(frozen=True)
 class Table:
     """A TOML table with known keys (unknown keys are errors)."""
 
-    fields: Mapping[str, Quantity | Text | Choice | Table | TableList]
+    fields: Mapping[str, Quantity | Text | Choice | Flag | Table | TableList]
     doc: str = ""
     optional: bool = False
 
@@ -108,7 +116,7 @@ class TableList:
     doc: str = ""
 
 
-Spec = Quantity | Text | Choice | Table | TableList
+Spec = Quantity | Text | Choice | Flag | Table | TableList
 
 
 @dataclass
@@ -195,6 +203,10 @@ def _value(value: Any, spec: Spec, path: str, source: str, prov: dict[str, str])
     if isinstance(spec, Text):
         if not isinstance(value, str):
             raise ScenarioError(path, f"expected a string but got {value!r}", source)
+        return value
+    if isinstance(spec, Flag):
+        if not isinstance(value, bool):
+            raise ScenarioError(path, f"expected true or false but got {value!r}", source)
         return value
     if isinstance(spec, Choice):
         if value not in spec.choices:
