@@ -4,26 +4,32 @@ The whole search, from the first working set to the KKT-verified solution, runs 
 of :func:`stacked_active_set`, compiled by numba (``cache=True``: compiled once per machine,
 then loaded from ``__pycache__``): at the sizes of a control tick (tens of rows and columns)
 the Python-level overhead of one numpy/LAPACK call is larger than its flops, and a binding
-case needs several decompositions. The algorithm is the one of the Python implementation,
-:meth:`StackedActiveSet.solve_python <hqp_dex.hqp.stacked_active_set.StackedActiveSet>`, step
-for step; only the Householder QR is written out here instead of calling LAPACK ``dgeqrf``.
+case needs several decompositions. The algorithm is the one of the Python reference path
+(``StackedActiveSet(compiled=False)``), step for step; the linear algebra differs:
 
-Stacked decomposition (see :mod:`~hqp_dex.hqp.nullspace`): the rows of the hierarchy in
-priority order, each level's equality rows ``A_k`` followed by its held inequality rows
-``W_k``, form ``S`` (shape ``(M, n)``); ``S^T = Q R`` by Householder reflections
-``Q = H_0 ... H_{K-1}``, ``K = min(n, M)``, stored in place: row ``j`` of the work array holds
-``R[:j+1, j]`` in its first ``j + 1`` entries and the tail of the ``j``-th Householder vector
-after them. With ``L = R^T`` and ``y = Q^T x`` the stack reads ``L y = t``: rows met exactly by
-forward substitution, the one group overflowing the directions left in least squares, ``x =
-Q y``.
+* Stacked decomposition (see :mod:`~hqp_dex.hqp.nullspace`): the rows of the hierarchy in
+  priority order, each level's equality rows ``A_k`` followed by its held inequality rows
+  ``W_k``, form ``S`` (shape ``(M, n)``); ``S = L Q^T`` with ``L`` lower trapezoidal (row
+  ``c`` of ``L`` holds the coordinates of stacked row ``c`` in the orthonormal basis ``Q``,
+  zero after its own position). With ``y = Q^T x`` the stack reads ``L y = t``: the rows that
+  fit in the ``n`` directions are met exactly by forward substitution, the one group
+  overflowing the directions left in least squares (a small Householder QR), ``x = Q y``;
+  rows after that group are determined and never enter the decomposition.
+* ``Q = H_0 ... H_{K-1} G_1 ... G_g``: Householder reflections of a full factorization
+  (written out here instead of LAPACK ``dgeqrf``) followed by the Givens rotations of the
+  updates since. Adding one held row to the working set inserts a row in ``L`` (its
+  coordinates ``Q^T s``, then rotations that restore the trapezoidal shape); dropping one
+  removes a row (rotations that remove the bulge it leaves): ``O(n M)`` per change of the
+  active set instead of the ``O(n^2 M)`` of a new factorization, which is done again only
+  after ``8 n`` rotations have accumulated.
 
 KKT verification (:func:`_verify`) of a candidate at which every inequality row holds: for
 each stage (each level with equality rows, then the minimal-norm stage) the gradient of the
 stage objective (``A_k^T (A_k x - b_k)``, then ``x``) is expanded on the leading stacked rows
-(those of the levels above, at most the first ``K``, which are independent): the coefficients
-of held rows must have the sign of an active inequality. Once a stage's rows span every
-direction and every held row above it has a multiplier of strict sign, the optimal set is the
-single point ``x`` and the stages below cannot move it.
+(those of the levels above, at most the first ``min(n, M)``, which are independent): the
+coefficients of held rows must have the sign of an active inequality. Once a stage's rows
+span every direction and every held row above it has a multiplier of strict sign, the
+optimal set is the single point ``x`` and the stages below cannot move it.
 """
 
 from __future__ import annotations
@@ -50,19 +56,30 @@ NOT_THIS_PATH = 0
 _VERIFIED = -1
 _UNVERIFIABLE = -2
 
+# entries of the integer state of the decomposition (array `ist`)
+_M = 0  # stacked rows
+_VALID = 1  # rows [0, VALID) of L are up to date (the others are computed when needed)
+_K0 = 2  # Householder reflections
+_NG = 3  # Givens rotations since
+_NORM2 = 0  # entry of the float state (array `fst`): squared Frobenius norm of the stack
 
+
+# ------------------------------------------------------------------------ dense kernels
 @numba.njit(cache=True)
 def _factor(S: FloatArray, M: int, n: int, tol2: float, tau: FloatArray) -> bool:
-    """Householder QR of ``S[:M]^T`` in place (see the module docstring); ``False`` when one
-    of the first ``min(n, M)`` rows is dependent on the rows before it (its component
-    orthogonal to them has squared norm ``<= tol2``)."""
+    """Householder QR of ``S[:M]^T`` in place: row ``j`` keeps ``L[j, :j+1]`` in its first
+    ``j + 1`` entries and the tail of the ``j``-th Householder vector after them; ``False``
+    when one of the first ``min(n, M)`` rows is dependent on the rows before it (its
+    component orthogonal to them has squared norm ``<= tol2``).
+
+    (Plain 2-D indexing throughout the kernels: a slice would be a new array whose
+    reference count costs two atomic operations, more than the arithmetic of a row here.)"""
     K = min(n, M)
     for j in range(K):
-        vj = S[j, j + 1 : n]  # views: contiguous inner loops that LLVM vectorises
         alpha = S[j, j]
         xnorm2 = 0.0
-        for i in range(vj.shape[0]):
-            xnorm2 += vj[i] * vj[i]
+        for i in range(j + 1, n):
+            xnorm2 += S[j, i] * S[j, i]
         if xnorm2 == 0.0:
             tau[j] = 0.0
             beta = alpha
@@ -70,31 +87,26 @@ def _factor(S: FloatArray, M: int, n: int, tol2: float, tau: FloatArray) -> bool
             beta = -math.copysign(math.sqrt(alpha * alpha + xnorm2), alpha)
             tau[j] = (beta - alpha) / beta
             scale = 1.0 / (alpha - beta)
-            for i in range(vj.shape[0]):
-                vj[i] *= scale
+            for i in range(j + 1, n):
+                S[j, i] *= scale
             S[j, j] = beta
         if beta * beta <= tol2:
             return False
         tj = tau[j]
         if tj == 0.0:
             continue
-        m = vj.shape[0]
         r = j + 1
         while r + 3 < M:  # four rows at a time: independent sums (same result, more ILP)
-            s0 = S[r, j + 1 : n]
-            s1 = S[r + 1, j + 1 : n]
-            s2 = S[r + 2, j + 1 : n]
-            s3 = S[r + 3, j + 1 : n]
             w0 = S[r, j]
             w1 = S[r + 1, j]
             w2 = S[r + 2, j]
             w3 = S[r + 3, j]
-            for i in range(m):
-                v = vj[i]
-                w0 += v * s0[i]
-                w1 += v * s1[i]
-                w2 += v * s2[i]
-                w3 += v * s3[i]
+            for i in range(j + 1, n):
+                v = S[j, i]
+                w0 += v * S[r, i]
+                w1 += v * S[r + 1, i]
+                w2 += v * S[r + 2, i]
+                w3 += v * S[r + 3, i]
             w0 *= tj
             w1 *= tj
             w2 *= tj
@@ -103,72 +115,214 @@ def _factor(S: FloatArray, M: int, n: int, tol2: float, tau: FloatArray) -> bool
             S[r + 1, j] -= w1
             S[r + 2, j] -= w2
             S[r + 3, j] -= w3
-            for i in range(m):
-                v = vj[i]
-                s0[i] -= w0 * v
-                s1[i] -= w1 * v
-                s2[i] -= w2 * v
-                s3[i] -= w3 * v
+            for i in range(j + 1, n):
+                v = S[j, i]
+                S[r, i] -= w0 * v
+                S[r + 1, i] -= w1 * v
+                S[r + 2, i] -= w2 * v
+                S[r + 3, i] -= w3 * v
             r += 4
         while r < M:
-            sr = S[r, j + 1 : n]
             w = S[r, j]
-            for i in range(m):
-                w += vj[i] * sr[i]
+            for i in range(j + 1, n):
+                w += S[j, i] * S[r, i]
             w *= tj
             S[r, j] -= w
-            for i in range(m):
-                sr[i] -= w * vj[i]
+            for i in range(j + 1, n):
+                S[r, i] -= w * S[j, i]
             r += 1
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _reflect(S: FloatArray, tau: FloatArray, j: int, n: int, v: FloatArray) -> None:
     """``v <- H_j v``, in place."""
     tj = tau[j]
     if tj != 0.0:
-        vj = S[j, j + 1 : n]
-        vt = v[j + 1 : n]
         w = v[j]
-        for i in range(vj.shape[0]):
-            w += vj[i] * vt[i]
-        w *= tj
+        w2 = 0.0
+        i = j + 1
+        while i + 1 < n:  # two independent sums
+            w += S[j, i] * v[i]
+            w2 += S[j, i + 1] * v[i + 1]
+            i += 2
+        if i < n:
+            w += S[j, i] * v[i]
+        w = (w + w2) * tj
         v[j] -= w
-        for i in range(vj.shape[0]):
-            vt[i] -= w * vj[i]
+        for i in range(j + 1, n):
+            v[i] -= w * S[j, i]
 
 
 @numba.njit(cache=True)
-def _apply_q(S: FloatArray, tau: FloatArray, K: int, n: int, v: FloatArray) -> None:
-    """``v <- Q v`` with ``Q = H_0 ... H_{K-1}``, in place."""
-    for j in range(K - 1, -1, -1):
+def _qt(
+    S: FloatArray,
+    tau: FloatArray,
+    ist: IntArray,
+    gi: IntArray,
+    gc: FloatArray,
+    gs: FloatArray,
+    v: FloatArray,
+) -> None:
+    """``v <- Q^T v``: the Householder reflections, then the Givens rotations, in order."""
+    n = v.shape[0]
+    for j in range(ist[_K0]):
+        _reflect(S, tau, j, n, v)
+    for k in range(ist[_NG]):
+        i = gi[k]
+        a = v[i]
+        b = v[i + 1]
+        v[i] = gc[k] * a + gs[k] * b
+        v[i + 1] = gc[k] * b - gs[k] * a
+
+
+@numba.njit(cache=True)
+def _q(
+    S: FloatArray,
+    tau: FloatArray,
+    ist: IntArray,
+    gi: IntArray,
+    gc: FloatArray,
+    gs: FloatArray,
+    v: FloatArray,
+) -> None:
+    """``v <- Q v``: the Givens rotations inverted in reverse order, then the reflections."""
+    n = v.shape[0]
+    for k in range(ist[_NG] - 1, -1, -1):
+        i = gi[k]
+        a = v[i]
+        b = v[i + 1]
+        v[i] = gc[k] * a - gs[k] * b
+        v[i + 1] = gs[k] * a + gc[k] * b
+    for j in range(ist[_K0] - 1, -1, -1):
         _reflect(S, tau, j, n, v)
 
 
-@numba.njit(cache=True)
-def _apply_qt(S: FloatArray, tau: FloatArray, p: int, n: int, v: FloatArray) -> None:
-    """``v <- H_{p-1} ... H_0 v``, in place: the first ``p`` entries of ``Q^T v``."""
-    for j in range(p):
-        _reflect(S, tau, j, n, v)
+@numba.njit(cache=True, inline="always")
+def _rotate(
+    Lm: FloatArray, c: int, gi: IntArray, gc: FloatArray, gs: FloatArray, k0: int, k1: int
+) -> None:
+    """Rotations ``k0 .. k1 - 1`` applied to row ``c`` of ``L``, in order."""
+    for k in range(k0, k1):
+        i = gi[k]
+        a = Lm[c, i]
+        b = Lm[c, i + 1]
+        Lm[c, i] = gc[k] * a + gs[k] * b
+        Lm[c, i + 1] = gc[k] * b - gs[k] * a
 
 
 @numba.njit(cache=True)
-def _forward(S: FloatArray, t: FloatArray, rows: int, y: FloatArray) -> None:
+def _rotate_rows(
+    Lm: FloatArray,
+    first: int,
+    last: int,
+    gi: IntArray,
+    gc: FloatArray,
+    gs: FloatArray,
+    k0: int,
+    k1: int,
+) -> None:
+    """Rotations ``k0 .. k1 - 1`` applied to the rows ``first .. last - 1`` of ``L``, four
+    rows at a time (independent chains; rotations of zero entries leave zeros)."""
+    c = first
+    while c + 3 < last:
+        for k in range(k0, k1):
+            i = gi[k]
+            cs = gc[k]
+            sn = gs[k]
+            a0 = Lm[c, i]
+            b0 = Lm[c, i + 1]
+            a1 = Lm[c + 1, i]
+            b1 = Lm[c + 1, i + 1]
+            a2 = Lm[c + 2, i]
+            b2 = Lm[c + 2, i + 1]
+            a3 = Lm[c + 3, i]
+            b3 = Lm[c + 3, i + 1]
+            Lm[c, i] = cs * a0 + sn * b0
+            Lm[c, i + 1] = cs * b0 - sn * a0
+            Lm[c + 1, i] = cs * a1 + sn * b1
+            Lm[c + 1, i + 1] = cs * b1 - sn * a1
+            Lm[c + 2, i] = cs * a2 + sn * b2
+            Lm[c + 2, i + 1] = cs * b2 - sn * a2
+            Lm[c + 3, i] = cs * a3 + sn * b3
+            Lm[c + 3, i + 1] = cs * b3 - sn * a3
+        c += 4
+    while c < last:
+        _rotate(Lm, c, gi, gc, gs, k0, k1)
+        c += 1
+
+
+@numba.njit(cache=True, inline="always")
+def _givens(
+    v: FloatArray, i: int, ist: IntArray, gi: IntArray, gc: FloatArray, gs: FloatArray
+) -> bool:
+    """Rotate coordinates ``(i, i + 1)`` of ``v`` so that ``v[i + 1] = 0``, and record the
+    rotation (``False``: no room left for it)."""
+    b = v[i + 1]
+    if b == 0.0:
+        return True
+    k = ist[_NG]
+    if k == gi.shape[0]:
+        return False
+    a = v[i]
+    r = math.sqrt(a * a + b * b)
+    if not 0.0 < r < math.inf:  # under/overflow of the squares
+        r = math.hypot(a, b)
+    gi[k] = i
+    gc[k] = a / r
+    gs[k] = b / r
+    v[i] = r
+    v[i + 1] = 0.0
+    ist[_NG] = k + 1
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def _givens_row(
+    Lm: FloatArray, c: int, i: int, ist: IntArray, gi: IntArray, gc: FloatArray, gs: FloatArray
+) -> bool:
+    """:func:`_givens` on row ``c`` of ``L``."""
+    b = Lm[c, i + 1]
+    if b == 0.0:
+        return True
+    k = ist[_NG]
+    if k == gi.shape[0]:
+        return False
+    a = Lm[c, i]
+    r = math.sqrt(a * a + b * b)
+    if not 0.0 < r < math.inf:
+        r = math.hypot(a, b)
+    gi[k] = i
+    gc[k] = a / r
+    gs[k] = b / r
+    Lm[c, i] = r
+    Lm[c, i + 1] = 0.0
+    ist[_NG] = k + 1
+    return True
+
+
+@numba.njit(cache=True)
+def _forward(Lm: FloatArray, t: FloatArray, rows: int, y: FloatArray) -> None:
     """``y[:rows]`` from ``L[:rows, :rows] y = t[:rows]`` (forward substitution)."""
     for i in range(rows):
-        si = S[i, :i]
         acc = t[i]
-        for j in range(i):
-            acc -= si[j] * y[j]
-        y[i] = acc / S[i, i]
+        acc2 = 0.0
+        j = 0
+        while j + 1 < i:  # two independent sums
+            acc -= Lm[i, j] * y[j]
+            acc2 += Lm[i, j + 1] * y[j + 1]
+            j += 2
+        if j < i:
+            acc -= Lm[i, j] * y[j]
+        y[i] = (acc - acc2) / Lm[i, i]
 
 
 @numba.njit(cache=True)
-def _lstsq_lower(S: FloatArray, t: FloatArray, y: FloatArray, start: int, end: int, n: int) -> None:
+def _lstsq_lower(Lm: FloatArray, t: FloatArray, y: FloatArray, start: int, end: int) -> None:
     """``y[start:n]`` = least-squares solution of the overflowing group ``[start, end)``:
     ``B z = t[start:end] - L[start:end, :start] y[:start]`` with ``B = L[start:end, start:n]``
     (lower trapezoidal, full column rank), by a Householder QR of ``B``."""
+    n = y.shape[0]
     d = n - start
     mg = end - start
     Bt = np.zeros((d, mg))  # column c of B, contiguous
@@ -177,10 +331,10 @@ def _lstsq_lower(S: FloatArray, t: FloatArray, y: FloatArray, start: int, end: i
         row = start + r
         acc = t[row]
         for j in range(start):
-            acc -= S[row, j] * y[j]
+            acc -= Lm[row, j] * y[j]
         rhs[r] = acc
         for c in range(min(r + 1, d)):
-            Bt[c, r] = S[row, start + c]
+            Bt[c, r] = Lm[row, start + c]
     for c in range(d):
         alpha = Bt[c, c]
         xnorm2 = 0.0
@@ -217,104 +371,6 @@ def _lstsq_lower(S: FloatArray, t: FloatArray, y: FloatArray, start: int, end: i
 
 
 @numba.njit(cache=True)
-def _evaluate(
-    A: FloatArray,
-    b: FloatArray,
-    a_off: IntArray,
-    C: FloatArray,
-    lo: FloatArray,
-    up: FloatArray,
-    c_off: IntArray,
-    w_rows: IntArray,
-    w_up: BoolArray,
-    nw: int,
-    a_rn2: FloatArray,
-    c_rn2: FloatArray,
-    rank_tol: float,
-    feas_tol: float,
-    S: FloatArray,
-    t: FloatArray,
-    tau: FloatArray,
-    x: FloatArray,
-    w_pos: IntArray,
-    lv_start: IntArray,
-    lv_end: IntArray,
-) -> tuple[bool, int, int]:
-    """Stacked solve with the rows ``w_rows[:nw]`` held at their bounds (``w_up``: upper),
-    each after the equality rows of its level; ``x`` receives the solution, ``w_pos`` the
-    stacked position of each held row, ``lv_start``/``lv_end`` those of each level's equality
-    rows. Returns ``(ok, M, exact_rows)``; not ok: dependent rows, a non-finite solution, or
-    held rows beyond the exactly-met part that are not at their bound."""
-    n = A.shape[1]
-    L = a_off.shape[0] - 1
-    pos = 0
-    norm2 = 0.0  # squared Frobenius norm of the whole stack
-    # the group that overflows the n directions, [overflow_start, overflow_end): rows after
-    # it are determined and take no part in the decomposition (they are not copied)
-    overflow_start = 0
-    overflow_end = -1
-    for k in range(L):
-        lv_start[k] = pos
-        for r in range(a_off[k], a_off[k + 1]):
-            norm2 += a_rn2[r]
-            if overflow_end < 0:
-                S[pos, :] = A[r]
-                t[pos] = b[r]
-            pos += 1
-        lv_end[k] = pos
-        if pos > lv_start[k] and overflow_end < 0:
-            if pos >= n:
-                overflow_end = pos
-            else:
-                overflow_start = pos
-        held_start = pos
-        for j in range(nw):
-            r = w_rows[j]
-            if c_off[k] <= r < c_off[k + 1]:
-                norm2 += c_rn2[r]
-                if overflow_end < 0:
-                    S[pos, :] = C[r]
-                    t[pos] = up[r] if w_up[j] else lo[r]
-                w_pos[j] = pos
-                pos += 1
-        if pos > held_start and overflow_end < 0:
-            if pos >= n:
-                overflow_end = pos
-            else:
-                overflow_start = pos
-    M = pos
-    for i in range(n):
-        x[i] = 0.0
-    if M == 0:
-        return True, 0, 0
-    if not _factor(S, M if n >= M else overflow_end, n, rank_tol * rank_tol * norm2, tau):
-        return False, M, 0
-    K = min(n, M)
-    # y, in x
-    if n >= M or overflow_end == n:
-        exact = K
-        _forward(S, t, exact, x)
-    else:
-        exact = overflow_start
-        _forward(S, t, exact, x)
-        _lstsq_lower(S, t, x, overflow_start, overflow_end, n)
-    _apply_q(S, tau, K, n, x)
-    for i in range(n):
-        if not math.isfinite(x[i]):
-            return False, M, exact
-    for j in range(nw):
-        if w_pos[j] >= exact:
-            r = w_rows[j]
-            acc = 0.0
-            for i in range(n):
-                acc += C[r, i] * x[i]
-            bound = up[r] if w_up[j] else lo[r]
-            if abs(acc - bound) > feas_tol:
-                return False, M, exact
-    return True, M, exact
-
-
-@numba.njit(cache=True)
 def _row_norms2(M: FloatArray, out: FloatArray) -> None:
     """Squared norms of the rows of ``M``."""
     for r in range(M.shape[0]):
@@ -332,59 +388,359 @@ def _cx(C: FloatArray, x: FloatArray, out: FloatArray) -> None:
     P = C.shape[0]
     r = 0
     while r + 3 < P:  # four rows at a time (independent sums)
-        c0 = C[r]
-        c1 = C[r + 1]
-        c2 = C[r + 2]
-        c3 = C[r + 3]
         a0 = 0.0
         a1 = 0.0
         a2 = 0.0
         a3 = 0.0
         for i in range(n):
             v = x[i]
-            a0 += c0[i] * v
-            a1 += c1[i] * v
-            a2 += c2[i] * v
-            a3 += c3[i] * v
+            a0 += C[r, i] * v
+            a1 += C[r + 1, i] * v
+            a2 += C[r + 2, i] * v
+            a3 += C[r + 3, i] * v
         out[r] = a0
         out[r + 1] = a1
         out[r + 2] = a2
         out[r + 3] = a3
         r += 4
     while r < P:
-        cr = C[r]
         acc = 0.0
         for i in range(n):
-            acc += cr[i] * x[i]
+            acc += C[r, i] * x[i]
         out[r] = acc
         r += 1
 
 
+# ------------------------------------------------------------ the stacked decomposition
+@numba.njit(cache=True, inline="always")
+def _load(A: FloatArray, C: FloatArray, src: int, v: FloatArray) -> None:
+    """``v`` = stacked row ``src``: row ``src`` of ``A``, or row ``src - mA`` of ``C``."""
+    mA = A.shape[0]
+    if src < mA:
+        for i in range(v.shape[0]):
+            v[i] = A[src, i]
+    else:
+        for i in range(v.shape[0]):
+            v[i] = C[src - mA, i]
+
+
 @numba.njit(cache=True)
-def _feasible(
+def _full(
+    A: FloatArray,
+    b: FloatArray,
+    a_off: IntArray,
     C: FloatArray,
     lo: FloatArray,
     up: FloatArray,
-    x: FloatArray,
-    held: BoolArray,
-    feas_tol: float,
-    cx: FloatArray,
+    c_off: IntArray,
+    w_rows: IntArray,
+    w_up: BoolArray,
+    nw: int,
+    a_rn2: FloatArray,
+    c_rn2: FloatArray,
+    rank_tol: float,
+    S: FloatArray,
+    tau: FloatArray,
+    Lm: FloatArray,
+    t: FloatArray,
+    src: IntArray,
+    w_pos: IntArray,
+    lv_start: IntArray,
+    lv_end: IntArray,
+    lv_hend: IntArray,
+    ist: IntArray,
+    fst: FloatArray,
 ) -> bool:
-    """Whether every inequality row not held holds at ``x`` (``cx`` receives ``C x``)."""
-    _cx(C, x, cx)
-    for r in range(C.shape[0]):
-        if not held[r] and (cx[r] > up[r] + feas_tol or cx[r] < lo[r] - feas_tol):
-            return False
+    """Stack and factorize anew with the rows ``w_rows[:nw]`` held at their bounds (``w_up``:
+    upper), each after the equality rows of its level. Sets the stacked sources ``src`` and
+    targets ``t``, the stacked position of each held row (``w_pos``) and of each level's
+    equality rows (``lv_start``, ``lv_end``) and held rows (``lv_end``, ``lv_hend``), ``L`` and
+    the state; ``False`` when the rows are dependent."""
+    n = A.shape[1]
+    mA = A.shape[0]
+    L = a_off.shape[0] - 1
+    pos = 0
+    norm2 = 0.0
+    # the group that overflows the n directions ends at `overflow_end`: rows after it are
+    # determined and take no part in the decomposition (they are not copied)
+    overflow_end = -1
+    for k in range(L):
+        lv_start[k] = pos
+        for r in range(a_off[k], a_off[k + 1]):
+            norm2 += a_rn2[r]
+            if overflow_end < 0:
+                for i in range(n):
+                    S[pos, i] = A[r, i]
+            src[pos] = r
+            t[pos] = b[r]
+            pos += 1
+        lv_end[k] = pos
+        if pos > lv_start[k] and overflow_end < 0 and pos >= n:
+            overflow_end = pos
+        for j in range(nw):
+            r = w_rows[j]
+            if c_off[k] <= r < c_off[k + 1]:
+                norm2 += c_rn2[r]
+                if overflow_end < 0:
+                    for i in range(n):
+                        S[pos, i] = C[r, i]
+                src[pos] = mA + r
+                t[pos] = up[r] if w_up[j] else lo[r]
+                w_pos[j] = pos
+                pos += 1
+        lv_hend[k] = pos
+        if pos > lv_end[k] and overflow_end < 0 and pos >= n:
+            overflow_end = pos
+    M = pos
+    Mf = M if n >= M else overflow_end
+    ist[_M] = M
+    ist[_VALID] = 0
+    ist[_K0] = 0
+    ist[_NG] = 0
+    fst[_NORM2] = norm2
+    if M == 0:
+        return True
+    if not _factor(S, Mf, n, rank_tol * rank_tol * norm2, tau):
+        return False
+    for c in range(Mf):
+        last = min(c + 1, n)
+        for i in range(last):
+            Lm[c, i] = S[c, i]
+        for i in range(last, n):
+            Lm[c, i] = 0.0
+    ist[_VALID] = Mf
+    ist[_K0] = min(n, Mf)
     return True
 
 
 @numba.njit(cache=True)
+def _rank_ok(Lm: FloatArray, first: int, last: int, tol2: float) -> bool:
+    """Whether the diagonal entries ``first .. last - 1`` of ``L`` are above tolerance."""
+    ok = True
+    for j in range(first, last):
+        if Lm[j, j] * Lm[j, j] <= tol2:
+            ok = False
+            break
+    return ok
+
+
+@numba.njit(cache=True)
+def _make_valid(
+    A: FloatArray,
+    C: FloatArray,
+    upto: int,
+    rank_tol: float,
+    S: FloatArray,
+    tau: FloatArray,
+    Lm: FloatArray,
+    src: IntArray,
+    ist: IntArray,
+    fst: FloatArray,
+    gi: IntArray,
+    gc: FloatArray,
+    gs: FloatArray,
+    tmp: FloatArray,
+) -> bool:
+    """Compute the rows ``[VALID, upto)`` of ``L`` (each appended after the valid ones:
+    its coordinates, then rotations that zero them after its position)."""
+    n = A.shape[1]
+    tol2 = rank_tol * rank_tol * fst[_NORM2]
+    while ist[_VALID] < upto:
+        c = ist[_VALID]
+        _load(A, C, src[c], tmp)
+        _qt(S, tau, ist, gi, gc, gs, tmp)
+        if c < n:
+            for i in range(n - 2, c - 1, -1):
+                if not _givens(tmp, i, ist, gi, gc, gs):
+                    return False
+            if tmp[c] * tmp[c] <= tol2:
+                return False
+        for i in range(n):
+            Lm[c, i] = tmp[i]
+        ist[_VALID] = c + 1
+    return True
+
+
+@numba.njit(cache=True)
+def _insert(
+    A: FloatArray,
+    C: FloatArray,
+    q: int,
+    src_q: int,
+    t_q: float,
+    rn2: float,
+    rank_tol: float,
+    S: FloatArray,
+    tau: FloatArray,
+    Lm: FloatArray,
+    t: FloatArray,
+    src: IntArray,
+    ist: IntArray,
+    fst: FloatArray,
+    gi: IntArray,
+    gc: FloatArray,
+    gs: FloatArray,
+    tmp: FloatArray,
+) -> bool:
+    """Insert stacked row ``src_q`` (target ``t_q``, squared norm ``rn2``) at position
+    ``q``; ``False`` when it is dependent on the rows before it (or no room is left for the
+    rotations)."""
+    n = A.shape[1]
+    M = ist[_M]
+    Mv = ist[_VALID]
+    for c in range(M - 1, q - 1, -1):
+        src[c + 1] = src[c]
+        t[c + 1] = t[c]
+    src[q] = src_q
+    t[q] = t_q
+    ist[_M] = M + 1
+    fst[_NORM2] += rn2
+    if q >= Mv:
+        return True  # beyond the rows in use
+    for c in range(Mv - 1, q - 1, -1):
+        for i in range(n):
+            Lm[c + 1, i] = Lm[c, i]
+    _load(A, C, src_q, tmp)
+    _qt(S, tau, ist, gi, gc, gs, tmp)
+    k0 = ist[_NG]
+    for i in range(n - 2, q - 1, -1):  # zero coordinates q+1 .. n-1 of the new row
+        if not _givens(tmp, i, ist, gi, gc, gs):
+            return False
+    for i in range(n):
+        Lm[q, i] = tmp[i]
+    # the rows after it, one coordinate longer each (the diagonal they gain)
+    _rotate_rows(Lm, q + 1, Mv + 1, gi, gc, gs, k0, ist[_NG])
+    ist[_VALID] = Mv + 1
+    return _rank_ok(Lm, q, min(n, Mv + 1), rank_tol * rank_tol * fst[_NORM2])
+
+
+@numba.njit(cache=True)
+def _remove(
+    A: FloatArray,
+    q: int,
+    rn2: float,
+    rank_tol: float,
+    Lm: FloatArray,
+    t: FloatArray,
+    src: IntArray,
+    ist: IntArray,
+    fst: FloatArray,
+    gi: IntArray,
+    gc: FloatArray,
+    gs: FloatArray,
+) -> bool:
+    """Remove the stacked row at position ``q`` (squared norm ``rn2``); ``False`` when no
+    room is left for the rotations (or rounding made a row dependent)."""
+    n = A.shape[1]
+    M = ist[_M]
+    Mv = ist[_VALID]
+    for c in range(q, M - 1):
+        src[c] = src[c + 1]
+        t[c] = t[c + 1]
+    ist[_M] = M - 1
+    fst[_NORM2] -= rn2
+    if q >= Mv:
+        return True
+    for c in range(q, Mv - 1):
+        for i in range(n):
+            Lm[c, i] = Lm[c + 1, i]
+    Mv -= 1
+    k0 = ist[_NG]
+    tri = min(Mv, n - 1)
+    for c in range(q, tri):  # each row has one coordinate too many: rotate it away
+        _rotate(Lm, c, gi, gc, gs, k0, ist[_NG])
+        if not _givens_row(Lm, c, c, ist, gi, gc, gs):
+            return False
+    _rotate_rows(Lm, max(q, tri), Mv, gi, gc, gs, k0, ist[_NG])
+    ist[_VALID] = Mv
+    return _rank_ok(Lm, q, min(n, Mv), rank_tol * rank_tol * fst[_NORM2])
+
+
+@numba.njit(cache=True)
+def _solve(
+    A: FloatArray,
+    C: FloatArray,
+    lo: FloatArray,
+    up: FloatArray,
+    w_rows: IntArray,
+    w_up: BoolArray,
+    nw: int,
+    w_pos: IntArray,
+    lv_start: IntArray,
+    lv_end: IntArray,
+    lv_hend: IntArray,
+    rank_tol: float,
+    feas_tol: float,
+    S: FloatArray,
+    tau: FloatArray,
+    Lm: FloatArray,
+    t: FloatArray,
+    src: IntArray,
+    ist: IntArray,
+    fst: FloatArray,
+    gi: IntArray,
+    gc: FloatArray,
+    gs: FloatArray,
+    tmp: FloatArray,
+    x: FloatArray,
+) -> tuple[bool, int]:
+    """The lexicographic solution ``x`` of the current stack: ``(ok, exact)``, the rows
+    ``[0, exact)`` being met exactly; not ok: a non-finite solution, or held rows beyond the
+    exactly-met part that are not at their bound (or a row made dependent)."""
+    n = A.shape[1]
+    M = ist[_M]
+    for i in range(n):
+        x[i] = 0.0
+    if M == 0:
+        return True, 0
+    # the group that overflows the n directions
+    start = 0
+    end = -1
+    for k in range(lv_start.shape[0]):
+        for g_end, g_start in ((lv_end[k], lv_start[k]), (lv_hend[k], lv_end[k])):
+            if g_end > g_start and end < 0:
+                if g_end >= n:
+                    end = g_end
+                else:
+                    start = g_end
+    upto = M if n >= M else end
+    if not _make_valid(A, C, upto, rank_tol, S, tau, Lm, src, ist, fst, gi, gc, gs, tmp):
+        return False, 0
+    if n >= M or end == n:
+        exact = min(n, M)
+        _forward(Lm, t, exact, x)
+    else:
+        exact = start
+        _forward(Lm, t, exact, x)
+        _lstsq_lower(Lm, t, x, start, end)
+    _q(S, tau, ist, gi, gc, gs, x)
+    for i in range(n):
+        if not math.isfinite(x[i]):
+            return False, exact
+    for j in range(nw):
+        if w_pos[j] >= exact:
+            r = w_rows[j]
+            acc = 0.0
+            for i in range(n):
+                acc += C[r, i] * x[i]
+            bound = up[r] if w_up[j] else lo[r]
+            if abs(acc - bound) > feas_tol:
+                return False, exact
+    return True, exact
+
+
+# ------------------------------------------------------------------- KKT verification
+@numba.njit(cache=True)
 def _check_stage(
     S: FloatArray,
     tau: FloatArray,
+    Lm: FloatArray,
+    ist: IntArray,
+    gi: IntArray,
+    gc: FloatArray,
+    gs: FloatArray,
     g: FloatArray,
     p: int,
-    n: int,
     w_rows: IntArray,
     w_up: BoolArray,
     nw: int,
@@ -398,16 +754,17 @@ def _check_stage(
     ``g`` (overwritten) on those rows: ``(position in the working set of the most wrong one
     or -1, whether some non-free held row among them has a multiplier within tolerance of
     zero)``."""
+    n = g.shape[0]
     gnorm2 = 0.0
     for i in range(n):
         gnorm2 += g[i] * g[i]
     scale = max(math.sqrt(gnorm2), 1.0)
-    _apply_qt(S, tau, p, n, g)
-    for i in range(p - 1, -1, -1):
-        acc = g[i]
-        for j in range(i + 1, p):
-            acc -= S[j, i] * c[j]
-        c[i] = acc / S[i, i]
+    _qt(S, tau, ist, gi, gc, gs, g)
+    for j in range(p - 1, -1, -1):  # R[:p, :p] c = (Q^T g)[:p] with R = L^T
+        cj = g[j] / Lm[j, j]
+        c[j] = cj
+        for i in range(j):
+            g[i] -= cj * Lm[j, i]
     lim = mu_tol * scale
     worst = -1
     worst_v = lim
@@ -433,9 +790,6 @@ def _verify(
     b: FloatArray,
     a_off: IntArray,
     x: FloatArray,
-    S: FloatArray,
-    tau: FloatArray,
-    M: int,
     exact: int,
     w_rows: IntArray,
     w_up: BoolArray,
@@ -447,18 +801,25 @@ def _verify(
     c_rn: FloatArray,
     feas_tol: float,
     mu_tol: float,
+    S: FloatArray,
+    tau: FloatArray,
+    Lm: FloatArray,
+    ist: IntArray,
+    gi: IntArray,
+    gc: FloatArray,
+    gs: FloatArray,
     g: FloatArray,
     c: FloatArray,
 ) -> int:
-    """KKT verification of an evaluated working set (see the module docstring): ``-1``
+    """KKT verification of the solved working set (see the module docstring): ``-1``
     verified, ``-2`` not verifiable here (multipliers not unique), else the position in the
     working set of the held row to drop (its multiplier has the most wrong sign)."""
     if nw == 0:
         return _VERIFIED
     n = A.shape[1]
+    M = ist[_M]
     K = min(n, M)
-    L = a_off.shape[0] - 1
-    for k in range(L):
+    for k in range(a_off.shape[0] - 1):
         s0 = lv_start[k]
         s1 = lv_end[k]
         if s1 == s0:
@@ -478,8 +839,9 @@ def _verify(
                 g[i] += A[q, i] * acc
         if rmax > feas_tol:
             worst, weak = _check_stage(
-                S, tau, g, p, n, w_rows, w_up, nw, w_pos, free, c_rn, mu_tol, c
-            )
+                S, tau, Lm, ist, gi, gc, gs, g, p, w_rows, w_up, nw, w_pos, free, c_rn,
+                mu_tol, c,
+            )  # fmt: skip
             if worst >= 0:
                 return worst if s0 <= K else _UNVERIFIABLE
         else:  # the level is met: zero gradient, no multiplier has a strict sign
@@ -492,10 +854,38 @@ def _verify(
             return _VERIFIED  # the optimal set of this level is the single point x
     for i in range(n):
         g[i] = x[i]
-    worst, _ = _check_stage(S, tau, g, K, n, w_rows, w_up, nw, w_pos, free, c_rn, mu_tol, c)
+    worst, _ = _check_stage(
+        S, tau, Lm, ist, gi, gc, gs, g, K, w_rows, w_up, nw, w_pos, free, c_rn, mu_tol, c
+    )
     if worst >= 0:
-        return worst if M <= K else _UNVERIFIABLE
+        return worst if n >= M else _UNVERIFIABLE
     return _VERIFIED
+
+
+# --------------------------------------------------------------------------- the search
+@numba.njit(cache=True, inline="always")
+def _copy(src: FloatArray, dst: FloatArray) -> None:
+    """``dst[:] = src``."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@numba.njit(cache=True)
+def _feasible(
+    C: FloatArray,
+    lo: FloatArray,
+    up: FloatArray,
+    x: FloatArray,
+    held: BoolArray,
+    feas_tol: float,
+    cx: FloatArray,
+) -> bool:
+    """Whether every inequality row not held holds at ``x`` (``cx`` receives ``C x``)."""
+    _cx(C, x, cx)
+    for r in range(C.shape[0]):
+        if not held[r] and (cx[r] > up[r] + feas_tol or cx[r] < lo[r] - feas_tol):
+            return False
+    return True
 
 
 @numba.njit(cache=True)
@@ -523,7 +913,8 @@ def stacked_active_set(
     Args:
         A: Equality rows of every level, in level order, shape ``(mA, n)``.
         b: Their targets, shape ``(mA,)``.
-        a_off: Level ``k`` owns the rows ``a_off[k]:a_off[k + 1]`` of ``A``, shape ``(L + 1,)``.
+        a_off: Level ``k`` owns the rows ``a_off[k]:a_off[k + 1]`` of ``A``, shape
+            ``(L + 1,)``.
         C: Inequality rows of every level, in level order, shape ``(P, n)``.
         lo: Their lower bounds (may be ``-inf``), shape ``(P,)``.
         up: Their upper bounds (may be ``+inf``), shape ``(P,)``.
@@ -536,44 +927,59 @@ def stacked_active_set(
         has_prev: Whether ``x_prev`` may be used.
         n_aug: Rounds of "add the rows violated at the solution" on the first working set.
         search: Whether to run the primal active set after the first working set.
-        max_iter: Maximum number of stacked decompositions in the primal active set.
+        max_iter: Maximum number of stacked solves in the primal active set.
         rank_tol: Relative tolerance under which a stacked row counts as dependent.
         feas_tol: Feasibility tolerance of inequality rows, in their units.
         mu_tol: Relative tolerance on the sign of multipliers.
 
     Returns:
-        ``(status, x, held rows, held at upper?, decompositions)``; ``status`` is
+        ``(status, x, held rows, held at upper?, stacked solves)``; ``status`` is
         :data:`DONE` or :data:`NOT_THIS_PATH` (then the other fields are meaningless).
     """
     n = A.shape[1]
+    mA = A.shape[0]
     P = C.shape[0]
     L = a_off.shape[0] - 1
-    Mmax = A.shape[0] + P
-    S = np.empty((max(Mmax, 1), n))
-    t = np.empty(max(Mmax, 1))
+    Mmax = max(mA + P, 1)
+    g_max = 8 * n  # rotations after which the next change of the active set refactorizes
+    S = np.empty((Mmax, n))
+    Lm = np.empty((Mmax + 1, n))
+    t = np.empty(Mmax + 1)
+    src = np.empty(Mmax + 1, dtype=np.int64)
     tau = np.zeros(n)
+    gi = np.empty(g_max + 3 * n, dtype=np.int64)
+    gc = np.empty(g_max + 3 * n)
+    gs = np.empty(g_max + 3 * n)
+    ist = np.zeros(4, dtype=np.int64)
+    fst = np.zeros(1)
     x = np.zeros(n)
     xw = np.zeros(n)
     x_free = np.zeros(n)
     step = np.zeros(n)
     g = np.zeros(n)
-    c = np.zeros(max(Mmax, 1))
+    c = np.zeros(n)
+    tmp = np.zeros(n)
     cx = np.zeros(P)
     dc = np.zeros(P)
     w_rows = np.empty(P, dtype=np.int64)
     w_up = np.zeros(P, dtype=np.bool_)
     w_pos = np.zeros(P, dtype=np.int64)
     held = np.zeros(P, dtype=np.bool_)
+    level_of = np.zeros(P, dtype=np.int64)
     lv_start = np.zeros(L, dtype=np.int64)
     lv_end = np.zeros(L, dtype=np.int64)
+    lv_hend = np.zeros(L, dtype=np.int64)
     free = np.zeros(P, dtype=np.bool_)
     c_rn = np.zeros(P)
     c_rn2 = np.zeros(P)
     _row_norms2(C, c_rn2)
+    for k in range(L):
+        for r in range(c_off[k], c_off[k + 1]):
+            level_of[r] = k
     for r in range(P):
         free[r] = lo[r] == up[r]
         c_rn[r] = math.sqrt(c_rn2[r])
-    a_rn2 = np.zeros(A.shape[0])
+    a_rn2 = np.zeros(mA)
     _row_norms2(A, a_rn2)
     nw = w_rows0.shape[0]
     for j in range(nw):
@@ -581,26 +987,32 @@ def stacked_active_set(
         w_up[j] = w_up0[j]
         held[w_rows0[j]] = True
     iterations = 0
-    M = 0
     exact = 0
     have_free = False  # x_free holds the solution with no held row
+    factored_free = False  # the decomposition is that of no held row
     # 1. the first working set, plus the rows violated at its solution (n_aug rounds)
     drop = -1
     for aug in range(n_aug + 1):
-        ok, M, exact = _evaluate(
-            A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, a_rn2, c_rn2, rank_tol, feas_tol,
-            S, t, tau, xw, w_pos, lv_start, lv_end,
-        )  # fmt: skip
         iterations += 1
+        ok = _full(
+            A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, a_rn2, c_rn2, rank_tol,
+            S, tau, Lm, t, src, w_pos, lv_start, lv_end, lv_hend, ist, fst,
+        )  # fmt: skip
+        if ok:
+            ok, exact = _solve(
+                A, C, lo, up, w_rows, w_up, nw, w_pos, lv_start, lv_end, lv_hend, rank_tol,
+                feas_tol, S, tau, Lm, t, src, ist, fst, gi, gc, gs, tmp, xw,
+            )  # fmt: skip
+        factored_free = ok and nw == 0
         if not ok:
             break
         if nw == 0:
-            x_free[:] = xw
+            _copy(xw, x_free)
             have_free = True
         if _feasible(C, lo, up, xw, held, feas_tol, cx):
             j = _verify(
-                A, b, a_off, xw, S, tau, M, exact, w_rows, w_up, nw, w_pos, lv_start, lv_end,
-                free, c_rn, feas_tol, mu_tol, g, c,
+                A, b, a_off, xw, exact, w_rows, w_up, nw, w_pos, lv_start, lv_end, free,
+                c_rn, feas_tol, mu_tol, S, tau, Lm, ist, gi, gc, gs, g, c,
             )  # fmt: skip
             if j == _VERIFIED:
                 return DONE, xw.copy(), w_rows[:nw].copy(), w_up[:nw].copy(), iterations
@@ -624,42 +1036,71 @@ def stacked_active_set(
     if not search or P == 0:
         return NOT_THIS_PATH, x, w_rows[:0].copy(), w_up[:0].copy(), iterations
     # 2. primal active set from a feasible point: the solution of step 1 with its working
-    # set if it was feasible, else x_start with no held row
-    need_eval = True
+    # set if it was feasible, else x = 0 or x_prev with no held row
     if drop >= 0:
-        x[:] = xw
+        _copy(xw, x)
     else:
         for j in range(nw):
             held[w_rows[j]] = False
         nw = 0
-        x[:] = 0.0
+        for i in range(n):
+            x[i] = 0.0
         if not _feasible(C, lo, up, x, held, feas_tol, cx):
             if not has_prev or not _feasible(C, lo, up, x_prev, held, feas_tol, cx):
                 return NOT_THIS_PATH, x, w_rows[:0].copy(), w_up[:0].copy(), iterations
-            x[:] = x_prev
-        if have_free:
-            xw[:] = x_free
-            need_eval = False
+            _copy(x_prev, x)
+        ok = factored_free or _full(
+            A, b, a_off, C, lo, up, c_off, w_rows, w_up, 0, a_rn2, c_rn2, rank_tol,
+            S, tau, Lm, t, src, w_pos, lv_start, lv_end, lv_hend, ist, fst,
+        )  # fmt: skip
+        if ok and have_free:
+            _copy(x_free, xw)
+        elif ok:
+            iterations += 1
+            ok, exact = _solve(
+                A, C, lo, up, w_rows, w_up, nw, w_pos, lv_start, lv_end, lv_hend, rank_tol,
+                feas_tol, S, tau, Lm, t, src, ist, fst, gi, gc, gs, tmp, xw,
+            )  # fmt: skip
+        if not ok:
+            return NOT_THIS_PATH, x, w_rows[:0].copy(), w_up[:0].copy(), iterations
     _cx(C, x, cx)
     for _ in range(max_iter):
-        if drop >= 0:
+        if drop >= 0:  # drop a held row: remove it from the stack, solve again
             r = w_rows[drop]
+            q = w_pos[drop]
+            k = level_of[r]
             held[r] = False
             for j in range(drop, nw - 1):
                 w_rows[j] = w_rows[j + 1]
                 w_up[j] = w_up[j + 1]
+                w_pos[j] = w_pos[j + 1]
             nw -= 1
             drop = -1
-            need_eval = True
-        if need_eval:
-            ok, M, exact = _evaluate(
-                A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, a_rn2, c_rn2, rank_tol, feas_tol,
-                S, t, tau, xw, w_pos, lv_start, lv_end,
-            )  # fmt: skip
+            for j in range(nw):
+                if w_pos[j] > q:
+                    w_pos[j] -= 1
+            lv_hend[k] -= 1
+            for k2 in range(k + 1, L):
+                lv_start[k2] -= 1
+                lv_end[k2] -= 1
+                lv_hend[k2] -= 1
+            ok = ist[_NG] <= g_max and _remove(
+                A, q, c_rn2[r], rank_tol, Lm, t, src, ist, fst, gi, gc, gs
+            )
+            if not ok:  # rotations exhausted (or rounding): factorize the stack anew
+                ok = _full(
+                    A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, a_rn2, c_rn2,
+                    rank_tol, S, tau, Lm, t, src, w_pos, lv_start, lv_end, lv_hend, ist,
+                    fst,
+                )  # fmt: skip
             iterations += 1
+            if ok:
+                ok, exact = _solve(
+                    A, C, lo, up, w_rows, w_up, nw, w_pos, lv_start, lv_end, lv_hend,
+                    rank_tol, feas_tol, S, tau, Lm, t, src, ist, fst, gi, gc, gs, tmp, xw,
+                )  # fmt: skip
             if not ok:
                 return NOT_THIS_PATH, x, w_rows[:0].copy(), w_up[:0].copy(), iterations
-            need_eval = False
         # ratio test along x -> xw over the rows not held
         snorm2 = 0.0
         for i in range(n):
@@ -687,22 +1128,51 @@ def stacked_active_set(
                     best = a
                     block = r
                     at_up = False
-        if block >= 0:
+        if block >= 0:  # add the blocking row after its level's held rows, solve again
             alpha = max(best, 0.0)
             for i in range(n):
                 x[i] += alpha * step[i]
             _cx(C, x, cx)
+            k = level_of[block]
+            q = lv_hend[k]
+            for j in range(nw):
+                if w_pos[j] >= q:
+                    w_pos[j] += 1
             w_rows[nw] = block
             w_up[nw] = at_up
+            w_pos[nw] = q
             held[block] = True
             nw += 1
-            need_eval = True
+            lv_hend[k] += 1
+            for k2 in range(k + 1, L):
+                lv_start[k2] += 1
+                lv_end[k2] += 1
+                lv_hend[k2] += 1
+            bound = up[block] if at_up else lo[block]
+            ok = ist[_NG] <= g_max and _insert(
+                A, C, q, mA + block, bound, c_rn2[block], rank_tol, S, tau, Lm, t, src, ist,
+                fst, gi, gc, gs, tmp,
+            )  # fmt: skip
+            if not ok:  # rotations exhausted, or a dependent row: factorize anew to know
+                ok = _full(
+                    A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, a_rn2, c_rn2,
+                    rank_tol, S, tau, Lm, t, src, w_pos, lv_start, lv_end, lv_hend, ist,
+                    fst,
+                )  # fmt: skip
+            iterations += 1
+            if ok:
+                ok, exact = _solve(
+                    A, C, lo, up, w_rows, w_up, nw, w_pos, lv_start, lv_end, lv_hend,
+                    rank_tol, feas_tol, S, tau, Lm, t, src, ist, fst, gi, gc, gs, tmp, xw,
+                )  # fmt: skip
+            if not ok:
+                return NOT_THIS_PATH, x, w_rows[:0].copy(), w_up[:0].copy(), iterations
             continue
-        x[:] = xw
+        _copy(xw, x)
         _cx(C, x, cx)
         j = _verify(
-            A, b, a_off, xw, S, tau, M, exact, w_rows, w_up, nw, w_pos, lv_start, lv_end,
-            free, c_rn, feas_tol, mu_tol, g, c,
+            A, b, a_off, xw, exact, w_rows, w_up, nw, w_pos, lv_start, lv_end, free, c_rn,
+            feas_tol, mu_tol, S, tau, Lm, ist, gi, gc, gs, g, c,
         )  # fmt: skip
         if j == _VERIFIED:
             return DONE, xw.copy(), w_rows[:nw].copy(), w_up[:nw].copy(), iterations
