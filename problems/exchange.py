@@ -22,8 +22,9 @@ from hqp_dex.contact import ContactType, ExtendedFinger, GraspState, GraspSystem
 from hqp_dex.contact.equilibrium import antipodal_pair
 from hqp_dex.control import ControllerConfig, ForcePositionGains, TwoStageController
 from hqp_dex.control.force_planner import plan_holding_forces
+from hqp_dex.control.hqp_stage import TRANSITIONS, HQPStage, HQPStageConfig
 from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
-from hqp_dex.control.two_stage import HandoverConfig
+from hqp_dex.control.two_stage import HandoverConfig, SecondaryResolver
 from hqp_dex.exceptions import HqpDexError, ScenarioError, UnknownNameError
 from hqp_dex.robots import FingerSpec, GripperSpec, RobotModel, build_planar_grippers
 from hqp_dex.scenario import (
@@ -61,6 +62,7 @@ __all__ = [
     "build_cost",
     "build_exchange",
     "build_handover",
+    "build_hqp_stage",
     "build_plant",
     "build_supervisor",
     "build_tasks",
@@ -215,6 +217,19 @@ SCHEMA = Table(
                 "mu": _positive("rate"),
                 "k_grad": Quantity(minimum=0.0),
                 "min_dwell": Quantity("time", minimum=0.0),
+            }
+        ),
+        "hqp": Table(
+            {
+                "joint_velocity_limit": _positive("angular_rate"),
+                "passive_velocity_limit": _positive("angular_rate"),
+                "limit_gain": Quantity(minimum=0.0, maximum=1.0, exclusive=True),
+                "distance_gain": Quantity(minimum=0.0, maximum=1.0, exclusive=True),
+                "collision_margin": Quantity("length", minimum=0.0),
+                "manipulability_margin": Quantity(minimum=0.0),
+                "transition": Choice(TRANSITIONS),
+                "solver": Text(default="proxsuite"),
+                "strategy": Choice(("auto", "cascade", "qp"), default="auto"),
             }
         ),
         "handover": Table(
@@ -553,6 +568,27 @@ def build_supervisor(sc: ExchangeScenario) -> Supervisor:
     return Supervisor(build_tasks(sc), build_cost(sc), cfg, sc.robot)
 
 
+def build_hqp_stage(sc: ExchangeScenario, *, transition: str | None = None) -> HQPStage:
+    """The HQP first stage (``[hqp]``) over the same tasks and constraint objects as the
+    supervisor's; ``transition`` overrides ``hqp.transition``. Transitions run at the
+    supervisor's ``mu`` (the paper's rate)."""
+    h = sc.data.values["hqp"]
+    cfg = HQPStageConfig(
+        period=float(sc.data.values["simulation"]["step"]),
+        joint_velocity_limit=h["joint_velocity_limit"],
+        passive_velocity_limit=h["passive_velocity_limit"],
+        limit_gain=h["limit_gain"],
+        distance_gain=h["distance_gain"],
+        collision_margin=h["collision_margin"],
+        manipulability_margin=h["manipulability_margin"],
+        transition=h["transition"] if transition is None else transition,
+        mu=float(sc.data.values["supervisor"]["mu"]),
+        solver=h["solver"],
+        strategy=h["strategy"],
+    )
+    return HQPStage(build_tasks(sc), build_cost(sc), cfg, sc.robot)
+
+
 def build_handover(sc: ExchangeScenario) -> HandoverConfig:
     """Phase 2 of the exchange (``[handover]``): the takers with frictional contacts."""
     h = sc.data.values["handover"]
@@ -574,16 +610,33 @@ def build_handover(sc: ExchangeScenario) -> HandoverConfig:
 
 
 def build_controller(
-    sc: ExchangeScenario, *, secondary: bool = True, handover: bool = True
+    sc: ExchangeScenario,
+    *,
+    secondary: bool = True,
+    handover: bool = True,
+    resolver: str = "projection",
 ) -> TwoStageController:
-    """The paper's controller for the scenario, reset to its initial state.
+    """The two-stage controller for the scenario, reset to its initial state.
 
     Args:
         sc: The scenario.
-        secondary: With the secondary tasks and the supervisor of sections 3.1-4 (otherwise
-            the main task of eq. 15 alone).
+        secondary: With the secondary tasks (otherwise the main task of eq. 15 alone).
         handover: With phase 2 (the takers take the load, the givers release).
+        resolver: How the secondary tasks are resolved: ``"projection"`` (the paper's law and
+            supervisor, sections 3.1-4), ``"hqp"`` (the hierarchy of QPs,
+            :mod:`hqp_dex.control.hqp_stage`, transitions of ``hqp.transition``) or
+            ``"hqp-rho"`` (the same with the paper's ``rho`` blending).
     """
+    sup: SecondaryResolver | None = None
+    if secondary:
+        if resolver == "projection":
+            sup = build_supervisor(sc)
+        elif resolver == "hqp":
+            sup = build_hqp_stage(sc)
+        elif resolver == "hqp-rho":
+            sup = build_hqp_stage(sc, transition="rho")
+        else:
+            raise UnknownNameError("resolver", resolver, ("projection", "hqp", "hqp-rho"))
     ctrl = TwoStageController(
         sc.robot,
         sc.fingers,
@@ -593,7 +646,7 @@ def build_controller(
         nominal_forces=sc.desired_forces,
         approach_xi=sc.grasp.eta[:, : sc.robot.space.dim_xi],
         config=controller_config(sc),
-        supervisor=build_supervisor(sc) if secondary else None,
+        supervisor=sup,
         handover=build_handover(sc) if handover else None,
     )
     ctrl.reset(sc.initial, sc.object_position, sc.object_rotation, sc.initial_forces)
@@ -648,6 +701,17 @@ CONTROLLERS: dict[str, ControllerChoice] = {
         True,
         "the paper's analytical law: eq. (15), the stack of eq. (17), the supervisor of section 4; "
         "both phases of the exchange",
+    ),
+    "hqp": ControllerChoice(
+        lambda sc: build_controller(sc, resolver="hqp"),
+        True,
+        "the hierarchy of QPs every tick: hard limits, eq. (15), the secondary tasks in the "
+        "paper's order, intermediate-value transitions; both phases of the exchange",
+    ),
+    "hqp-rho": ControllerChoice(
+        lambda sc: build_controller(sc, resolver="hqp-rho"),
+        True,
+        "the hierarchy of QPs with the paper's rho(t) blending of entering tasks (baseline)",
     ),
     "main-task": ControllerChoice(
         lambda sc: build_controller(sc, secondary=False, handover=False),
@@ -704,6 +768,10 @@ def run_exchange(
             sc.robot,
             safe_range=(lo, hi),
             phase1_end=float(sc.data.values["handover"]["start"]),
+            palm_surface=(
+                float(sc.data.values["tasks"]["palm_surface"][0]),
+                float(sc.data.values["tasks"]["palm_surface"][1]),
+            ),
         )
         | {"seed": int(plant_seed(sc) if seed is None else seed)}
     )

@@ -25,7 +25,10 @@ channel                     shape                meaning
 ``e_o``                     (n, N, 3)            per-finger object pose errors of eq. (15)
 ``friction_demand``         (n,)                 tangential/normal ratio the holders need
 ``tick_time``               (n,)                 controller time per tick [s] (wall clock)
+``first_stage_time``        (n,)                 its first stage (tasks, Jacobians, law or
+                                                 hierarchy solve) [s] (wall clock)
 ``plant_time``              (n,)                 plant time per step [s] (wall clock)
+``qdot_command``            (n, nq)              first-stage joint velocity ``q_dot_d`` [rad/s]
 ``manipulability``          (n, N)               ``w_i`` of each finger (eq. 29)
 ``phase``                   (n,)                 controller phase (``"phase 1"``, ...)
 ``event_t``                 (m,)                 time of each supervisor/handover event [s]
@@ -34,7 +37,7 @@ channel                     shape                meaning
 ``event_reason``            (m,)                 why (e.g. ``"eq. (21): ..."``)
 ==========================  ===================  ==============================================
 
-With secondary tasks (the projection controller) also:
+With secondary tasks (the projection and HQP controllers) also:
 
 ==========================  ===================  ==============================================
 ``task_names``              (h,)                 the supervised tasks, in priority order
@@ -44,10 +47,15 @@ With secondary tasks (the projection controller) also:
 ``eps_f``, ``eps_m``        (n,)                 unit equilibrium residuals (eqs. 25-28)
 ``sigma_P``                 (n, n_palms)         palm-object distance tasks (eq. 32)
 ``C_Sigma``                 (n,)                 constraint cost (eq. 19)
-``C_Sigma_predicted``       (n,)                 its prediction at the next tick (eq. 20)
+``C_Sigma_predicted``       (n,)                 its prediction at the next tick (eq. 20;
+                                                 NaN for the HQP controller, which has no
+                                                 supervisor)
+``hard_violation``          (n,)                 HQP only: violation of the hard level
 ==========================  ===================  ==============================================
 
-The two timing channels are wall-clock measurements and differ between runs; every other
+For the HQP controller ``task_rho`` holds the activations of the transitions and
+``task_in_stack`` whether a task is in the hierarchy. The three timing channels are
+wall-clock measurements and differ between runs; every other
 channel is reproducible exactly for the same scenario and seed.
 """
 
@@ -66,7 +74,7 @@ from hqp_dex.exceptions import HqpDexError
 
 __all__ = ["TIMING_CHANNELS", "RunRecord", "load_run"]
 
-TIMING_CHANNELS = ("tick_time", "plant_time")
+TIMING_CHANNELS = ("tick_time", "first_stage_time", "plant_time")
 
 
 @dataclass

@@ -69,7 +69,9 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
         "slipping": np.zeros((n, N), dtype=bool),
         "friction_demand": np.zeros(n),
         "tick_time": np.zeros(n),
+        "first_stage_time": np.zeros(n),
         "plant_time": np.zeros(n),
+        "qdot_command": np.zeros((n, nq)),
     }
     R_d = controller.R_d
     pose_d = np.array([*controller.p_d, math.atan2(R_d[1, 0], R_d[0, 0])])
@@ -99,6 +101,8 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
                 ch["task_in_stack"] = np.zeros((n, len(names)), dtype=bool)
                 ch["C_Sigma"] = np.zeros(n)
                 ch["C_Sigma_predicted"] = np.zeros(n)
+                for key in sup.extras:
+                    ch[key] = np.full(n, np.nan)
         ch["t"][k] = plant.t
         ch["q"][k] = q
         ch["q_dot"][k] = v
@@ -117,6 +121,8 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
         ch["friction_demand"][k] = info.friction_demand
         ch["manipulability"][k] = info.manipulability
         ch["phase"][k] = info.phase
+        ch["qdot_command"][k] = info.qtilde_dot[:nq]
+        ch["first_stage_time"][k] = info.first_stage_time
         if info.supervisor is not None:
             s = info.supervisor
             ch["task_sigma"][k] = [float(v[0]) for v in s.sigma]
@@ -124,6 +130,8 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
             ch["task_in_stack"][k] = s.in_stack
             ch["C_Sigma"][k] = s.C
             ch["C_Sigma_predicted"][k] = s.C_predicted
+            for key, val in s.extras.items():
+                ch[key][k] = val
         c = clock()
         plant.step(tau, dt)
         ch["plant_time"][k] = clock() - c
@@ -138,7 +146,11 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
     ch["event_kind"] = np.array([e["kind"] for e in events], dtype=str)
     ch["event_task"] = np.array([e["task"] for e in events], dtype=str)
     ch["event_reason"] = np.array([e["reason"] for e in events], dtype=str)
-    return RunRecord(ch, {"wall_time_s": wall, "task_events": events})
+    summary: dict[str, Any] = {"wall_time_s": wall, "task_events": events}
+    stats = getattr(getattr(controller, "supervisor", None), "statistics", None)
+    if callable(stats):
+        summary["hqp"] = stats()
+    return RunRecord(ch, summary)
 
 
 def _named_task_channels(ch: dict[str, NDArray[Any]]) -> None:
@@ -227,6 +239,7 @@ def summarise(
         "steps": int(t.size),
         "wall_time_s": float(record.summary.get("wall_time_s", math.nan)),
         "tick_time_us": _stats_us(record["tick_time"]),
+        "first_stage_time_us": _stats_us(record["first_stage_time"]),
         "plant_step_time_us": _stats_us(record["plant_time"]),
         "object_position_error_max_m": float(pos_err.max()),
         "object_orientation_error_max_rad": float(ang_err.max()),
@@ -251,13 +264,19 @@ def summarise_tasks(
     *,
     safe_range: tuple[float, float],
     phase1_end: float,
+    palm_surface: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     """The secondary-task part of the summary (section 5.1 quantities).
 
     ``eps_f_initial``/``eps_m_initial`` are the residuals when the tasks first apply (every tip
     in contact); ``..._final`` their values at the end of phase 1 (``phase1_end``), after which
-    the contact points are fixed and the residuals no longer tasks. Joint-limit margins and
-    fingertip distances are those of the plant.
+    the contact points are fixed and the residuals no longer tasks. Joint-limit margins,
+    fingertip distances and the palm surface (``F`` of eq. 32 for the ellipse of semi-axes
+    ``palm_surface`` around the desired object pose; ``F <= 0`` outside) are given for the
+    plant (``q``) and, with the prefix ``reference_``, for the first stage's references
+    (``q_d``), which the hard level of the HQP first stage constrains. ``eps_*_time_1e-3_s``:
+    time after the residual's first value when it first falls to ``1e-3`` of it (NaN: never in
+    phase 1). ``qdot_jump_max`` and ``qdot_jumps``: see :func:`qdot_jumps`.
     """
     t = record["t"]
     out: dict[str, Any] = {}
@@ -277,19 +296,99 @@ def summarise_tasks(
     w = record["manipulability"]
     out["manipulability_min"] = [float(v) for v in w.min(axis=0)]
     lo, hi = safe_range
-    q = record["q"]
-    margin = np.minimum(q - lo, hi - q)
-    out["joint_limit_margin_min_rad"] = float(margin.min())
-    out["joint_limit_margin_min_joint"] = robot.joint_names[int(np.argmin(margin.min(axis=0)))]
+    for prefix, key in (("", "q"), ("reference_", "q_d")):
+        q = record[key]
+        margin = np.minimum(q - lo, hi - q)
+        out[f"{prefix}joint_limit_margin_min_rad"] = float(margin.min())
+        out[f"{prefix}joint_limit_margin_min_joint"] = robot.joint_names[
+            int(np.argmin(margin.min(axis=0)))
+        ]
+        dmin, palm = _distances(robot, q, record["object_pose_desired"], palm_surface)
+        out[f"{prefix}finger_distance_min_m"] = dmin
+        if palm_surface is not None:
+            out[f"{prefix}palm_surface_F_max"] = palm
+    out.update(_time_to_fraction(record, phase1_end, fraction=1e-3))
+    out.update(qdot_jumps(record))
+    if "hard_violation" in record:
+        hv = record["hard_violation"]
+        out["hard_violation_max"] = float(np.nanmax(hv)) if np.isfinite(hv).any() else math.nan
+    if "hqp" in record.summary:
+        out["hqp"] = record.summary["hqp"]
+    out["task_events"] = record.summary.get("task_events", [])
+    return out
+
+
+def _distances(
+    robot: RobotModel,
+    q: FloatArray,
+    pose_d: FloatArray,
+    palm_surface: tuple[float, float] | None,
+) -> tuple[float, float]:
+    """Minimum fingertip distance [m] and maximum palm-surface ``F`` over the rows of ``q``."""
     data = robot.model.createData()
+    d = robot.space.dim_p
     fids = [robot.frame_id(f) for f in robot.finger_frames]
-    dmin = math.inf
-    for qk in q:
+    pids = [robot.frame_id(f) for f in robot.palm_frames]
+    dmin, fmax = math.inf, -math.inf
+    axes = None if palm_surface is None else np.asarray(palm_surface, dtype=float)
+    for qk, pk in zip(q, pose_d, strict=True):
         pin.framesForwardKinematics(robot.model, data, qk)
-        pts = [data.oMf[f].translation[: robot.space.dim_p] for f in fids]
+        pts = [data.oMf[f].translation[:d] for f in fids]
         for a in range(len(pts)):
             for b in range(a + 1, len(pts)):
                 dmin = min(dmin, float(np.linalg.norm(pts[a] - pts[b])))
-    out["finger_distance_min_m"] = dmin
-    out["task_events"] = record.summary.get("task_events", [])
+        if axes is not None:
+            c, sn = math.cos(pk[2]), math.sin(pk[2])
+            for f in pids:
+                r = data.oMf[f].translation[:d] - pk[:2]
+                loc = np.array([c * r[0] + sn * r[1], -sn * r[0] + c * r[1]]) / axes
+                fmax = max(fmax, 1.0 - float(loc @ loc))
+    return dmin, fmax
+
+
+def _time_to_fraction(record: RunRecord, phase1_end: float, fraction: float) -> dict[str, float]:
+    t = record["t"]
+    out = {}
+    for key in ("eps_f", "eps_m"):
+        if key not in record:
+            continue
+        col = record[key]
+        ok = np.flatnonzero(~np.isnan(col) & (t < phase1_end))
+        val = math.nan
+        if ok.size:
+            below = ok[col[ok] <= fraction * col[ok[0]]]
+            if below.size:
+                val = float(t[below[0]] - t[ok[0]])
+        out[f"{key}_time_1e-3_s"] = val
     return out
+
+
+def qdot_jumps(record: RunRecord, window: int = 3) -> dict[str, Any]:
+    """The largest change of the commanded active-joint velocity at each switch.
+
+    A switch is a tick with an event after the first tick (a task inserted or removed, a
+    contact, the transfer, the release); its jump is ``max ||q_dot(k+1) - q_dot(k)||``
+    [rad/s] over the ``window`` ticks from the switch (an event's effect may show one tick
+    later). Events of the same tick form one switch."""
+    qd = record["qdot_command"]
+    t = record["t"]
+    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    diff = np.linalg.norm(np.diff(qd, axis=0), axis=1)  # diff[k-1] = ||qd[k] - qd[k-1]||
+    ticks: dict[int, list[str]] = {}
+    for te, kind, task in zip(
+        record["event_t"], record["event_kind"], record["event_task"], strict=True
+    ):
+        k = round(float(te) / dt)
+        if k >= 1:
+            ticks.setdefault(k, []).append(f"{task} {kind}")
+    jumps: list[dict[str, Any]] = []
+    best = 0.0
+    for k, what in sorted(ticks.items()):
+        seg = diff[k - 1 : k - 1 + window]
+        if seg.size:
+            jumps.append({"t": float(k * dt), "events": what, "jump": float(seg.max())})
+            best = max(best, float(seg.max()))
+    return {
+        "qdot_jump_max": best,
+        "qdot_jumps": jumps,
+    }

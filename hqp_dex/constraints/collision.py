@@ -71,3 +71,25 @@ class FingerCollision(ConstraintCost):
         nq = q.shape[0]
         dpsi = np.vstack(rows) if rows else np.zeros((0, nq))
         return CostValue(C, np.array(psi), dpsi, np.array(grad))
+
+    def distance_rows(self, robot: RobotModel, within: float) -> tuple[FloatArray, FloatArray]:
+        """Distances ``d_ii'`` [m] ``(p,)`` and their gradients ``d d_ii' / d q`` ``(p, nq)`` of
+        the couples closer than ``within`` [m], at the robot's current configuration.
+
+        The rows of the hard level of the HQP first stage (``d_ii' >= d_s`` linearised,
+        :mod:`hqp_dex.control.hqp_stage`); the same geometry as eqs. (34)-(35)."""
+        d = robot.space.dim_p
+        pts = [robot.frame_pose(f)[0] for f in self.frames]
+        dist, rows = [], []
+        for a, b in self.pairs:
+            r = pts[a] - pts[b]
+            n = float(np.linalg.norm(r))
+            if n >= within:
+                continue
+            Ja = robot.frame_jacobian(self.frames[a])[:d]
+            Jb = robot.frame_jacobian(self.frames[b])[:d]
+            dist.append(n)
+            rows.append(r @ (Ja - Jb) / max(n, 1e-12))
+        if not rows:
+            return np.zeros(0), np.zeros((0, robot.nq))
+        return np.array(dist), np.vstack(rows)

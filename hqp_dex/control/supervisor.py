@@ -125,6 +125,8 @@ class SupervisorTick:
         C: ``C_Sigma`` at the current configuration.
         C_predicted: ``C_Sigma`` at the prediction of eq. (20).
         events: Events of this tick.
+        extras: Resolver-specific scalars of the tick (recorded as channels of the same name;
+            the HQP first stage puts its hard-level violation there).
     """
 
     qdot: FloatArray
@@ -134,6 +136,7 @@ class SupervisorTick:
     C: float
     C_predicted: float
     events: list[TaskEvent]
+    extras: dict[str, float] = field(default_factory=dict)
 
 
 class Supervisor:
@@ -193,11 +196,19 @@ class Supervisor:
         J_main: FloatArray,
         main: FloatArray,
         w_inv: FloatArray | None = None,
+        *,
+        closure_rows: int | None = None,
+        free_tips: Sequence[int] = (),
+        N_main: FloatArray | None = None,
     ) -> SupervisorTick:
         """One tick: stack resolution, then the removal and insertion layers.
 
         ``w_inv`` is the diagonal of ``W^-1`` of the weighted pseudo-inverses (``None``:
-        unweighted), the same as the main task's."""
+        unweighted), the same as the main task's. ``closure_rows`` and ``free_tips`` (how
+        ``J_main`` splits into the grasp closure and the free tips' rows) and ``N_main`` (its
+        null-space projector) are not needed here, where the law keeps ``J_main`` as one
+        block; they are accepted so that the resolvers are interchangeable (see
+        :class:`hqp_dex.control.hqp_stage.HQPStage`)."""
         cfg = self.config
         n = ctx.n
         nq = ctx.robot.nq

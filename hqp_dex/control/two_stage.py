@@ -31,8 +31,10 @@ loops keep the object where the first stage puts it, while the squeeze converges
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -42,14 +44,20 @@ from hqp_dex.contact import ExtendedFinger, GraspKinematics, GraspState
 from hqp_dex.control.clik import ClosedLoopIK
 from hqp_dex.control.force_planner import plan_holding_forces
 from hqp_dex.control.force_position import ForcePositionGains, ParallelForcePosition
-from hqp_dex.control.supervisor import Supervisor, SupervisorTick, TaskEvent
+from hqp_dex.control.supervisor import SupervisorTick, TaskEvent
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.tasks.manipulability import manipulability
-from hqp_dex.tasks.task import TaskContext
+from hqp_dex.tasks.task import Task, TaskContext
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["ControllerConfig", "HandoverConfig", "TickInfo", "TwoStageController"]
+__all__ = [
+    "ControllerConfig",
+    "HandoverConfig",
+    "SecondaryResolver",
+    "TickInfo",
+    "TwoStageController",
+]
 
 
 @dataclass(frozen=True)
@@ -133,8 +141,10 @@ class TickInfo:
         friction_demand: Tangential-to-normal force ratio the holding tips need.
         phase: ``"phase 1"``, ``"transfer"`` or ``"released"``.
         manipulability: ``w_i`` of every finger at the references (eq. 29), ``(N,)``.
-        supervisor: The supervisor's tick (``None`` without secondary tasks).
+        supervisor: The resolver's tick (``None`` without secondary tasks).
         events: Task and phase events of this tick.
+        first_stage_time: Wall time of the first stage [s] (eq. 15 terms, tasks, their
+            Jacobians and the resolution: the analytical law or the hierarchy solve).
     """
 
     q_d: FloatArray
@@ -148,6 +158,29 @@ class TickInfo:
     manipulability: FloatArray = field(default_factory=lambda: np.zeros(0))
     supervisor: SupervisorTick | None = None
     events: list[TaskEvent] = field(default_factory=list)
+    first_stage_time: float = 0.0
+
+
+class SecondaryResolver(Protocol):
+    """What resolves the secondary tasks of the first stage: the paper's supervisor
+    (:class:`~hqp_dex.control.supervisor.Supervisor`) or the hierarchy of QPs
+    (:class:`~hqp_dex.control.hqp_stage.HQPStage`)."""
+
+    tasks: tuple[Task, ...]
+    events: list[TaskEvent]
+
+    def step(
+        self,
+        t: float,
+        ctx: TaskContext,
+        J_main: FloatArray,
+        main: FloatArray,
+        w_inv: FloatArray | None = None,
+        *,
+        closure_rows: int | None = None,
+        free_tips: Sequence[int] = (),
+        N_main: FloatArray | None = None,
+    ) -> SupervisorTick: ...
 
 
 class TwoStageController:
@@ -165,7 +198,8 @@ class TwoStageController:
         approach_xi: Chart coordinates of the contact points the free tips approach,
             ``(N, dim_xi)`` (rows of holding tips unused).
         config: Gains and thresholds.
-        supervisor: The secondary tasks and their supervisor (``None``: eq. 15 alone).
+        supervisor: The secondary tasks and their resolver: the supervisor of section 4 or the
+            HQP first stage (``None``: eq. 15 alone).
         handover: The second phase (``None``: phase 1 only).
     """
 
@@ -180,7 +214,7 @@ class TwoStageController:
         nominal_forces: ArrayLike,
         approach_xi: ArrayLike,
         config: ControllerConfig,
-        supervisor: Supervisor | None = None,
+        supervisor: SecondaryResolver | None = None,
         handover: HandoverConfig | None = None,
     ) -> None:
         self.robot = robot
@@ -232,6 +266,7 @@ class TwoStageController:
         self._dt = 1e-3
         self._w = np.zeros(self.N)
         self._touching = np.zeros(self.N, dtype=np.int64)
+        self._first_stage_time = 0.0
         self._joined = np.full(self.N, -np.inf)
         self._f_transfer_start = self.nominal.copy()
         self._ft_transfer_start = np.zeros(self.N)
@@ -317,6 +352,7 @@ class TwoStageController:
         for i in np.flatnonzero(self.in_grasp).tolist():
             self.clik.state.delta_l[i] = self.force_desired[i] / self.fingers[i].pad.stiffness
         # 4. first stage
+        t0 = time.perf_counter()
         terms = self.clik.terms(self.p_d, self.R_d, self.v_od)
         self._update_geometry(terms.kinematics)
         free_term, J_free = self._free_motion(terms.main, terms.N_o)
@@ -337,11 +373,21 @@ class TwoStageController:
             )
             J_main = np.vstack([terms.J_tilde, J_free]) if J_free.shape[0] else terms.J_tilde
             w_inv = self.clik.inverse_weights(ctx.n)
-            sup_tick = self.supervisor.step(t, ctx, J_main, main, w_inv)
+            sup_tick = self.supervisor.step(
+                t,
+                ctx,
+                J_main,
+                main,
+                w_inv,
+                closure_rows=terms.J_tilde.shape[0],
+                free_tips=self._free_tips(),
+                N_main=None if J_free.shape[0] else terms.N_o,
+            )
             qtd = sup_tick.qdot
             events += sup_tick.events
         else:
             qtd = main
+        self._first_stage_time = time.perf_counter() - t0
         for i, f in enumerate(self.fingers):
             self._w[i] = manipulability(self.robot, f.frame)[0]
         self.clik.integrate(qtd, dt)
@@ -373,6 +419,7 @@ class TwoStageController:
             manipulability=self._w,
             supervisor=sup_tick,
             events=events,
+            first_stage_time=self._first_stage_time,
         )
         return tau, info
 
@@ -515,6 +562,10 @@ class TwoStageController:
         P[np.ix_(h, h)] = Z @ Z.T
         return P
 
+    def _free_tips(self) -> list[int]:
+        """Tips moving freely (approach or retreat), in index order."""
+        return [i for i in range(self.N) if self.mode[i] in ("approach", "retreat")]
+
     def _free_motion(self, main: FloatArray, N_o: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``N_o sigma`` moving the free tips' references towards their targets (approach to
         the contact points, or retreat), and the free tips' position Jacobians ``J_a``.
@@ -524,7 +575,7 @@ class TwoStageController:
         the velocity of the null space of eq. (15) that best realises it.
         """
         n = N_o.shape[0]
-        free = [i for i in range(self.N) if self.mode[i] in ("approach", "retreat")]
+        free = self._free_tips()
         d = self.space.dim_p
         if not free:
             return np.zeros(n), np.zeros((0, n))

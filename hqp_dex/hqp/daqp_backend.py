@@ -9,7 +9,7 @@ the rows of all levels stacked, ``bp[k]`` the end row of level ``k``, an equalit
 each level's rows are made soft in turn, their violation minimised, then frozen.
 
 **Differences of semantics from** :func:`~hqp_dex.hqp.solve_hierarchy` (tested in
-``tests/hqp/test_daqp_hierarchical.py``):
+``tests/hqp/test_hqp_daqp_hierarchical.py``):
 
 1. *Rows are normalised.* DAQP scales every constraint row to unit norm, so a level minimises
    ``sum_i (w_i / ||c_i||)^2``, the violations measured in normalised rows, instead of

@@ -142,6 +142,39 @@ class Level:
         self.m = int(m)
         self.p = int(p)
 
+    @classmethod
+    def unchecked(
+        cls,
+        n: int,
+        A: FloatArray | None = None,
+        b: FloatArray | None = None,
+        C: FloatArray | None = None,
+        lower: FloatArray | None = None,
+        upper: FloatArray | None = None,
+        name: str = "",
+    ) -> Level:
+        """A level from float64 arrays the caller has already checked, without validation.
+
+        For per-tick loops that build their levels from arrays of their own (a control
+        tick, where the checks of the constructor would cost more than the solve): ``A``
+        ``(m, n)`` with ``b`` ``(m,)``, ``C`` ``(p, n)`` with ``lower``/``upper`` ``(p,)``, finite
+        except infinite bounds, ``lower <= upper``. Nothing is copied. Bad input here gives
+        wrong results or errors deep in a solver, not the constructor's clear ones: use the
+        constructor anywhere else."""
+        lv = cls.__new__(cls)
+        lv.A = _empty_rows(n) if A is None else A
+        lv.b = _EMPTY if b is None else b
+        lv.C = _empty_rows(n) if C is None else C
+        p = lv.C.shape[0]
+        lv.lower = np.full(p, -np.inf) if lower is None else lower
+        lv.upper = np.full(p, np.inf) if upper is None else upper
+        lv.name = name
+        lv.damping = None
+        lv.n = int(n)
+        lv.m = int(lv.A.shape[0])
+        lv.p = int(p)
+        return lv
+
     @property
     def n_rows(self) -> int:
         """Number of rows, equality and inequality: ``m + p``."""
@@ -171,3 +204,7 @@ class Level:
     def __repr__(self) -> str:
         label = f"{self.name!r}, " if self.name else ""
         return f"Level({label}n={self.n}, equalities={self.m}, inequalities={self.p})"
+
+
+def _empty_rows(n: int) -> FloatArray:
+    return np.zeros((0, n))

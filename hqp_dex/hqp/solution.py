@@ -127,6 +127,11 @@ class HierarchySolution:
         ``w = C x - clip(C x, lower, upper)``; shapes ``(m_k + p_k,)``."""
         return tuple(lv.slacks(self.x) for lv in self._levels)
 
+    @property
+    def hierarchy(self) -> tuple[Level, ...]:
+        """The levels that were solved, highest priority first."""
+        return self._levels
+
     @cached_property
     def levels(self) -> tuple[LevelReport, ...]:
         """Per-level diagnostics."""

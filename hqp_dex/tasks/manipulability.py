@@ -65,6 +65,23 @@ class Manipulability(Task):
         self.frame = frame
         self.threshold = float(threshold)
 
+    def sigma_of(self, w: float) -> float:
+        """``sigma_w`` of eq. (30) for the manipulability ``w``."""
+        gap = self.threshold - w
+        return 0.5 * gap * gap if gap > 0.0 else 0.0
+
+    def inequality_row(self, ctx: TaskContext, margin: float) -> tuple[float, FloatArray | None]:
+        """``w`` and, when ``w < w_bar + margin``, ``dw/dq~`` ``(ctx.n,)`` (else ``None``): the
+        row of ``w >= w_bar`` (linearised) in the HQP first stage
+        (:mod:`hqp_dex.control.hqp_stage`)."""
+        w, _ = manipulability(ctx.robot, self.frame)
+        if w >= self.threshold + margin:
+            return w, None
+        w, dw = manipulability(ctx.robot, self.frame, gradient=True)
+        row = np.zeros(ctx.n)
+        row[: ctx.robot.nq] = dw
+        return w, row
+
     def compute(self, ctx: TaskContext) -> TaskValue:
         J = np.zeros((1, ctx.n))
         w, _ = manipulability(ctx.robot, self.frame)
@@ -73,4 +90,4 @@ class Manipulability(Task):
         w, dw = manipulability(ctx.robot, self.frame, gradient=True)
         gap = self.threshold - w
         J[0, : ctx.robot.nq] = -gap * dw  # type: ignore[operator]
-        return TaskValue(np.array([0.5 * gap * gap]), J)
+        return TaskValue(np.array([self.sigma_of(w)]), J)

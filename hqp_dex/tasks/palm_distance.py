@@ -48,6 +48,19 @@ class PalmDistance(Task):
         s = p / self.axes
         return 1.0 - float(s @ s), -2.0 * s / self.axes
 
+    def implicit_row(self, ctx: TaskContext) -> tuple[float, np.ndarray]:
+        """``F(p_c^o)`` and ``dF/dq~`` ``(ctx.n,)`` at any palm position, inside ``S`` or not:
+        the row of the hard level of the HQP first stage (``F <= 0`` linearised,
+        :mod:`hqp_dex.control.hqp_stage`)."""
+        robot = ctx.robot
+        p, _ = robot.frame_pose(self.palm)
+        p_loc = ctx.R_o.T @ (p - ctx.p_o)
+        F, dF = self.implicit(p_loc)
+        J = np.zeros(ctx.n)
+        d = robot.space.dim_p
+        J[: robot.nq] = dF @ ctx.R_o.T @ robot.frame_jacobian(self.palm)[:d]
+        return F, J
+
     def compute(self, ctx: TaskContext) -> TaskValue:
         robot = ctx.robot
         p, _ = robot.frame_pose(self.palm)

@@ -1,0 +1,342 @@
+"""The HQP first stage (hqp_dex.control.hqp_stage): hard rows against finite differences, a
+joint driven to its limit held exactly without a supervisor, continuous transitions against
+the rho baseline, the least-violation tick and the solver failure handled, and the whole
+exchange against the projection controller on the same plant and seed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hqp_dex.constraints import JointLimits, WeightedCostSum
+from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
+from hqp_dex.exceptions import ScenarioError, SolverError
+from hqp_dex.hqp import HierarchicalSolver, Level
+from hqp_dex.robots import FingerSpec, GripperSpec, build_planar_grippers
+from hqp_dex.tasks import JointPosition, TaskContext
+from problems.exchange import build_controller, build_cost, build_plant, run_exchange
+
+LIMIT = math.radians(110)
+DT = 0.002
+
+
+def _gripper():
+    g = GripperSpec(
+        "g",
+        (0.0, 0.0),
+        0.0,
+        (0.8,) * 3,
+        (1.0,) * 3,
+        (FingerSpec("f1", (0.8,), (1.0,)),),
+        joint_limit=math.radians(150),
+    )
+    return build_planar_grippers([g])
+
+
+class _Switched(JointPosition):
+    """A posture task that applies only while ``on`` is set (enters and leaves the stack)."""
+
+    on = False
+
+    def applicable(self, ctx: TaskContext) -> bool:
+        return self.on
+
+
+def _ctx(robot, q):
+    robot.update(q)
+    return TaskContext.build(robot, q, np.zeros((1, 2)), (), (), np.zeros(2), np.eye(2))
+
+
+def _stage(tasks, robot, **kw):
+    cost = WeightedCostSum([JointLimits(-LIMIT, LIMIT, k_j=5.0, delta=2.0)], [1.0])
+    cfg = HQPStageConfig(period=DT, **kw)
+    return HQPStage(tasks, cost, cfg, robot, sizes=[robot.nq])
+
+
+# ----------------------------------------------------------------- a joint driven to its limit
+
+
+def test_a_joint_driven_beyond_its_limit_stops_exactly_there_and_the_other_task_holds():
+    robot = _gripper()
+    A = JointPosition([0], [math.radians(90)], name="A", gain=2.0)
+    B = JointPosition([2], [0.3], name="B", gain=2.0)
+    stage = _stage([A, B], robot, limit_gain=0.5)
+    q = np.array([1.5, 0.1, 0.1, 0.1])
+    qs = []
+    for k in range(round(4.0 / DT)):
+        t = k * DT
+        A.desired[0] = math.radians(100 + 25 * math.sin(2 * math.pi * t / 4))
+        tick = stage.step(t, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+        q = q + DT * tick.qdot
+        qs.append(q.copy())
+    qs = np.array(qs)
+    # the hard row is exact on the integrated references (no supervisor, no overshoot)
+    assert qs[:, 0].max() <= LIMIT + 1e-9
+    assert qs[:, 0].max() > LIMIT - 1e-3  # it was driven there
+    assert abs(qs[-1, 2] - 0.3) < 1e-3  # B (independent joint) is met meanwhile
+    assert not [e for e in stage.events if e.kind == "removed"]
+    st = stage.statistics()
+    assert st["levels"]["A"]["unsatisfied"] > 0 and st["levels"]["B"]["unsatisfied"] < 1200
+    assert st["failures"] == 0 and st["least_violation_ticks"] == 0
+
+
+# ----------------------------------------------------------------- transitions
+
+
+def _switch_run(transition: str) -> tuple[float, float, HQPStage]:
+    """A moves joint 0; C (higher priority, holds joint 0 where it is) enters at 0.5 s.
+    Returns the largest velocity jump at the entry, the largest elsewhere, and the stage."""
+    robot = _gripper()
+    A = JointPosition([0], [1.2], name="A", gain=2.0)
+    C = _Switched([0], [0.0], name="C", gain=5.0)
+    stage = _stage([C, A], robot, transition=transition, mu=20.0)
+    q = np.array([0.2, 0.1, 0.1, 0.1])
+    prev = None
+    at_switch, elsewhere = 0.0, 0.0
+    for k in range(round(1.0 / DT)):
+        t = k * DT
+        if k == 250:
+            C.on = True
+            C.desired[0] = q[0]
+        tick = stage.step(t, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+        if prev is not None:
+            jump = float(np.linalg.norm(tick.qdot - prev))
+            if k in (250, 251):
+                at_switch = max(at_switch, jump)
+            else:
+                elsewhere = max(elsewhere, jump)
+        prev = tick.qdot.copy()
+        q = q + DT * tick.qdot
+    return at_switch, elsewhere, stage
+
+
+def test_intermediate_values_keep_qdot_continuous_where_rho_blending_jumps():
+    jump_iv, other_iv, stage = _switch_run("intermediate")
+    jump_rho, _, _ = _switch_run("rho")
+    # before the entry joint 0 moves at about K_A (1.2 - q0) ~ 2 rad/s
+    assert jump_rho > 0.5  # rho(tau) = 0: C's row asks joint 0 to stop at once
+    assert jump_iv < 0.05 * jump_rho
+    assert jump_iv <= other_iv + 1e-3  # no larger than the ordinary tick-to-tick change
+    ev = [e for e in stage.events if e.task == "C"]
+    assert ev and ev[0].kind == "inserted" and math.isclose(ev[0].t, 0.5)
+    assert stage.statistics()["transition_ticks"] > 0
+
+
+def test_strict_priority_holds_during_a_transition():
+    """While C fades in, the level above it (the hard joint limit) is never traded."""
+    robot = _gripper()
+    A = JointPosition([0], [3.0], name="A", gain=5.0)  # beyond the limit
+    C = _Switched([1], [0.0], name="C", gain=5.0)
+    stage = _stage([C, A], robot, mu=5.0)
+    q = np.array([1.8, 0.5, 0.1, 0.1])
+    for k in range(300):
+        if k == 50:
+            C.on = True
+        stage.step(k * DT, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+        q = q + DT * stage.last_solution.x * 1.0  # unweighted: q~_dot = y
+        assert q[0] <= LIMIT + 1e-9
+
+
+# ----------------------------------------------------------------- failures
+
+
+def test_an_unsatisfiable_hard_level_gives_the_least_violation_command_and_is_logged():
+    robot = _gripper()
+    A = JointPosition([2], [0.3], name="A", gain=2.0)
+    # joint 0 is 0.3 rad beyond the limit and may move at 0.01 rad/s only: the limit row
+    # (back within one tick) and the velocity row conflict
+    stage = _stage([A], robot, joint_velocity_limit=0.01, limit_gain=1.0)
+    q = np.array([LIMIT + 0.3, 0.1, 0.1, 0.1])
+    ticks = []
+    for k in range(5):
+        tick = stage.step(k * DT, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+        ticks.append(tick)
+        q = q + DT * tick.qdot
+    assert all(np.all(np.isfinite(tk.qdot)) for tk in ticks)
+    assert all(tk.extras["hard_violation"] > 0.1 for tk in ticks)
+    # least violation: joint 0 goes back as fast as allowed
+    assert ticks[0].qdot[0] == pytest.approx(-0.01, abs=1e-9)
+    ev = [e for e in stage.events if e.task == "hard"]
+    assert len(ev) == 1 and ev[0].kind == "infeasible" and "least violation" in ev[0].reason
+    assert stage.statistics()["least_violation_ticks"] == 5
+
+
+def test_a_solver_failure_falls_back_to_the_main_task_command(monkeypatch):
+    robot = _gripper()
+    A = JointPosition([2], [0.3], name="A", gain=2.0)
+    stage = _stage([A], robot)
+
+    def boom(self, levels):
+        raise SolverError("hard", "every backend failed (test)")
+
+    monkeypatch.setattr(HierarchicalSolver, "solve", boom)
+    main = np.array([0.1, 0.0, 0.0, 0.0])
+    tick = stage.step(0.0, _ctx(robot, np.zeros(4)), np.zeros((0, 4)), main)
+    np.testing.assert_array_equal(tick.qdot, main)
+    assert math.isnan(tick.extras["hard_violation"])
+    assert stage.statistics()["failures"] == 1
+    assert any(e.kind == "failure" for e in stage.events)
+
+
+def test_configuration_errors_are_clear():
+    with pytest.raises(ValueError, match="transition should be one of"):
+        HQPStageConfig(period=DT, transition="blend")
+    with pytest.raises(ValueError, match="limit_gain should be in"):
+        HQPStageConfig(period=DT, limit_gain=1.5)
+    with pytest.raises(ValueError, match="period should be finite and > 0"):
+        HQPStageConfig(period=0.0)
+
+
+def test_the_scenario_validates_the_hqp_table():
+    import tomllib
+
+    from hqp_dex.scenario import validate
+    from problems.exchange import EXCHANGE_FILE, SCHEMA
+
+    def check(changes):
+        doc = tomllib.loads(EXCHANGE_FILE.read_text())
+        doc["hqp"].update(changes)
+        return validate(doc, SCHEMA, source="test")
+
+    assert check({}).values["hqp"]["transition"] == "intermediate"
+    with pytest.raises(ScenarioError, match=r"hqp\.transition"):
+        check({"transition": "blend"})
+    with pytest.raises(ScenarioError, match=r"hqp\.joint_velocity_limit"):
+        check({"joint_velocity_limit": "2 m"})
+    with pytest.raises(ScenarioError, match=r"hqp\.limit_gain"):
+        check({"limit_gain": 2.0})
+    with pytest.raises(ScenarioError, match=r"hqp\.speed"):
+        check({"speed": 1.0})
+
+
+def test_unchecked_levels_solve_as_checked_ones(rng):
+    n = 6
+    A, b = rng.normal(size=(3, n)), rng.normal(size=3)
+    C, lo = rng.normal(size=(2, n)), -0.1 * np.ones(2)
+    up = np.full(2, np.inf)
+    s1 = HierarchicalSolver(n).solve([Level(C=C, lower=lo, upper=up), Level(A=A, b=b)])
+    s2 = HierarchicalSolver(n).solve(
+        [Level.unchecked(n, C=C, lower=lo, upper=up), Level.unchecked(n, A=A, b=b)]
+    )
+    np.testing.assert_allclose(s1.x, s2.x, atol=1e-12)
+
+
+# ----------------------------------------------------------------- hard rows vs finite differences
+
+
+def _fd(f, q, h=1e-6):
+    cols = []
+    for j in range(q.size):
+        e = np.zeros(q.size)
+        e[j] = h
+        cols.append((f(q + e) - f(q - e)) / (2 * h))
+    return np.array(cols).T
+
+
+def test_hard_rows_match_finite_differences(exchange, rng):
+    sc = exchange
+    robot = sc.robot
+    cost = build_cost(sc)
+    col = cost.costs[1]
+    from hqp_dex.tasks import Manipulability, PalmDistance
+
+    palm = PalmDistance(robot.palm_frames[0], (0.7, 0.55))
+    man = Manipulability(robot.finger_frames[0], 2.55)
+    for _ in range(3):
+        q = sc.grasp.q + 0.2 * rng.normal(size=robot.nq)
+
+        def ctx_at(qq):
+            robot.update(qq)
+            return TaskContext.build(
+                robot, qq, sc.grasp.eta, sc.fingers, (), sc.object_position, sc.object_rotation
+            )
+
+        ctx_at(q)
+        d, G = col.distance_rows(robot, 10.0)
+        assert d.size == 6
+        Gfd = _fd(lambda qq: (ctx_at(qq), col.distance_rows(robot, 10.0)[0])[1], q)
+        np.testing.assert_allclose(G, Gfd, atol=1e-6)
+        _, row = palm.implicit_row(ctx_at(q))
+        rfd = _fd(lambda qq: np.array([palm.implicit_row(ctx_at(qq))[0]]), q)[0]
+        np.testing.assert_allclose(row, rfd, atol=1e-6)
+        w, dw = man.inequality_row(ctx_at(q), margin=100.0)
+        assert dw is not None
+        wfd = _fd(lambda qq: np.array([man.inequality_row(ctx_at(qq), 100.0)[0]]), q)[0]
+        np.testing.assert_allclose(dw, wfd, atol=1e-5 * max(1.0, abs(w)))
+        assert man.inequality_row(ctx_at(q), margin=-100.0)[1] is None
+
+
+# ----------------------------------------------------------------- the whole exchange
+
+
+@pytest.fixture(scope="module")
+def runs(exchange):
+    return {
+        name: run_exchange(exchange, controller=name, progress=False)
+        for name in ("projection", "hqp")
+    }
+
+
+def test_hqp_completes_the_exchange_with_no_hard_level_violation(runs, exchange):
+    s = runs["hqp"].summary
+    lo, hi = exchange.data.values["tasks"]["safe_joint_range"]
+    d_s = float(exchange.data.values["tasks"]["collision_distance"])
+    assert s["hard_violation_max"] <= 1e-6
+    assert s["reference_joint_limit_margin_min_rad"] >= -1e-6
+    assert s["reference_finger_distance_min_m"] >= d_s - 1e-6
+    assert s["reference_palm_surface_F_max"] <= 1e-6
+    assert s["hqp"]["failures"] == 0 and s["hqp"]["least_violation_ticks"] == 0
+    # both phases: the takers alone hold the object at the end, near its desired pose
+    r = runs["hqp"]
+    assert r["phase"][-1] == "released"
+    assert not r["in_grasp"][-1, 0] and not r["in_grasp"][-1, 1]
+    assert r["in_contact"][-1, 2] and r["in_contact"][-1, 3]
+    assert not s["object_dropped"]
+    assert s["object_position_error_final_m"] < 5e-3
+    assert hi > lo
+
+
+def test_hqp_reduces_the_residuals_at_least_as_much_as_the_projection_law(runs):
+    p, h = runs["projection"].summary, runs["hqp"].summary
+    for key in ("eps_f", "eps_m"):
+        assert h[f"{key}_final"] / h[f"{key}_initial"] <= p[f"{key}_final"] / p[f"{key}_initial"]
+        assert h[f"{key}_final"] / h[f"{key}_initial"] <= 1e-3
+
+
+def test_hqp_velocity_jumps_at_switches_are_no_larger_than_with_rho_blending(runs):
+    p, h = runs["projection"].summary, runs["hqp"].summary
+    assert h["qdot_jump_max"] <= p["qdot_jump_max"]
+    kinds = {e for j in h["qdot_jumps"] for e in j["events"]}
+    assert {"eps_f inserted", "handover release"} <= kinds
+
+
+def test_hqp_summary_has_the_projection_keys_and_its_statistics(runs):
+    p, h = runs["projection"].summary, runs["hqp"].summary
+    assert set(p) - {"hqp"} <= set(h)
+    assert "qdot_jump_max" in h and h["controller"] == "hqp"
+    levels = h["hqp"]["levels"]
+    assert {"hard", "closure", "eps_f", "eps_m"} <= set(levels)
+    for st in levels.values():
+        assert set(st) == {"solves", "iterations", "fallbacks", "unsatisfied"}
+        assert st["solves"] > 0 and st["iterations"] >= st["solves"] - 1
+    assert np.all(np.isfinite(runs["hqp"]["qdot_command"]))
+
+
+def test_a_forced_infeasible_tick_in_the_exchange_is_logged_and_the_run_goes_on(exchange):
+    sc = exchange
+    ctrl = build_controller(sc, resolver="hqp")
+    plant = build_plant(sc)
+    stage = ctrl.supervisor
+    assert isinstance(stage, HQPStage)
+    # push one reference joint beyond the safe range: with the velocity bound it cannot be
+    # brought back within a tick
+    ctrl.clik.state.q[0] = LIMIT + 0.2
+    for _ in range(20):
+        tau, info = ctrl.tick(plant.q.copy(), plant.v.copy(), plant.measure_normal_forces(), DT)
+        assert np.all(np.isfinite(tau)) and np.all(np.isfinite(info.qtilde_dot))
+        plant.step(tau, DT)
+    kinds = [(e.task, e.kind) for e in ctrl.events]
+    assert ("hard", "infeasible") in kinds
+    assert stage.statistics()["least_violation_ticks"] >= 1
