@@ -124,7 +124,9 @@ def _parser() -> argparse.ArgumentParser:
         "--controller",
         default="projection",
         help="first-stage controller: 'projection' (the paper's analytical law with the "
-        "supervisor, both phases; default) or 'main-task' (eq. 15 alone, phase 1)",
+        "supervisor, both phases; default), 'hqp' (the hierarchy of QPs every tick, both "
+        "phases), 'hqp-rho' (the same with the paper's rho blending) or 'main-task' (eq. 15 "
+        "alone, phase 1)",
     )
     r.add_argument(
         "--out",
@@ -171,7 +173,8 @@ def run(args: argparse.Namespace) -> str:
         f"{s['scenario']} with the {s['controller']} controller: {s['duration_s']:.3f} s simulated "
         f"in {s['wall_time_s']:.2f} s wall time",
         f"  controller tick: median {s['tick_time_us']['median']:.0f} us, "
-        f"p99 {s['tick_time_us']['p99']:.0f} us",
+        f"p99 {s['tick_time_us']['p99']:.0f} us "
+        f"(first stage: median {s['first_stage_time_us']['median']:.0f} us)",
         f"  plant step:      median {s['plant_step_time_us']['median']:.0f} us, "
         f"p99 {s['plant_step_time_us']['p99']:.0f} us",
         f"  object error max: {s['object_position_error_max_m'] * 1e3:.3f} mm, "
@@ -180,6 +183,18 @@ def run(args: argparse.Namespace) -> str:
         f"object dropped: {s['object_dropped']}",
         f"  outputs in {out}",
     ]
+    if "qdot_jump_max" in s:
+        lines.insert(
+            -1, f"  largest commanded-velocity jump at a switch: {s['qdot_jump_max']:.4f} rad/s"
+        )
+    if "hard_violation_max" in s:
+        h = s.get("hqp", {})
+        lines.insert(
+            -1,
+            f"  HQP: hard-level violation max {s['hard_violation_max']:.1e}; "
+            f"least-violation ticks {h.get('least_violation_ticks')}, "
+            f"solver failures {h.get('failures')}",
+        )
     return "\n".join(lines)
 
 

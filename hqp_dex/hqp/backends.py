@@ -120,7 +120,14 @@ class ProxsuiteBackend:
         self._solved = ps.proxqp.QPSolverOutput.PROXQP_SOLVED
         self._warm_prev = ps.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._warm_user = ps.proxqp.InitialGuess.WARM_START
-        self._settings: dict[str, Any] = {"eps_abs": 1e-11, "eps_rel": 0.0, "max_iter": 10000}
+        # max_iter: a degenerate level QP that ProxQP cannot close at eps_abs fails within a
+        # few milliseconds and goes to the fallback backends, instead of running for seconds
+        self._settings: dict[str, Any] = {
+            "eps_abs": 1e-11,
+            "eps_rel": 0.0,
+            "max_iter": 1000,
+            "max_iter_in": 200,
+        }
         self._settings.update(settings or {})
         self._cache: dict[int, _ProxEntry] = {}
         self.reused = 0  # solves that updated an existing QP object (same sizes)
