@@ -51,6 +51,7 @@ LABELS = {
     "hqp-rho": "HQP (rho blending)",
 }
 COLORS = {"projection": "tab:blue", "hqp": "tab:red", "hqp-rho": "tab:green"}
+STYLES = {"hqp-rho": "--"}  # the two HQP runs may coincide (see the README): dashed on top
 
 
 def _fmt(v: Any, spec: str) -> str:
@@ -114,7 +115,13 @@ def plot_residuals(runs: dict[str, RunRecord], path: Path) -> None:
     for name, r in runs.items():
         t = _time_mask(r)
         for ax, key in zip(axes, ("eps_f", "eps_m"), strict=True):
-            ax.semilogy(t, r[key], color=COLORS.get(name), label=LABELS.get(name, name))
+            ax.semilogy(
+                t,
+                r[key],
+                color=COLORS.get(name),
+                ls=STYLES.get(name, "-"),
+                label=LABELS.get(name, name),
+            )
     for ax, key in zip(axes, ("eps_f", "eps_m"), strict=True):
         ax.set_title(f"{key} (eqs. 25-28)")
         ax.set_xlabel("t [s]")
@@ -132,7 +139,13 @@ def plot_manipulability(runs: dict[str, RunRecord], w_bar: float, path: Path) ->
     axes = axes[0]
     for name, r in runs.items():
         for i in range(N):
-            axes[i].plot(r["t"], r["manipulability"][:, i], color=COLORS.get(name), label=name)
+            axes[i].plot(
+                r["t"],
+                r["manipulability"][:, i],
+                color=COLORS.get(name),
+                ls=STYLES.get(name, "-"),
+                label=name,
+            )
     for i in range(N):
         axes[i].axhline(w_bar, color="k", ls="--", lw=0.8)
         axes[i].set_title(f"w_{i + 1} (eq. 29)")
@@ -170,8 +183,14 @@ def plot_margins(runs: dict[str, RunRecord], sc: Any, path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharex=True)
     for name, r in runs.items():
         jm, dist = _margins(r, lo, hi, sc.robot)
-        axes[0].plot(r["t"], np.degrees(jm), color=COLORS.get(name), label=LABELS.get(name, name))
-        axes[1].plot(r["t"], dist, color=COLORS.get(name))
+        axes[0].plot(
+            r["t"],
+            np.degrees(jm),
+            color=COLORS.get(name),
+            ls=STYLES.get(name, "-"),
+            label=LABELS.get(name, name),
+        )
+        axes[1].plot(r["t"], dist, color=COLORS.get(name), ls=STYLES.get(name, "-"))
     axes[0].axhline(0.0, color="k", ls="--", lw=0.8)
     axes[0].set_title("joint-limit margin min of q_d [deg] (safe range of eq. 33)")
     axes[1].axhline(d_s, color="k", ls="--", lw=0.8)
@@ -190,10 +209,16 @@ def plot_errors(runs: dict[str, RunRecord], path: Path) -> None:
     for name, r in runs.items():
         pose, pose_d = np.asarray(r["object_pose"]), np.asarray(r["object_pose_desired"])
         e = np.linalg.norm(pose[:, :2] - pose_d[:, :2], axis=1)
-        axes[0].plot(r["t"], 1e3 * e, color=COLORS.get(name), label=LABELS.get(name, name))
+        axes[0].plot(
+            r["t"],
+            1e3 * e,
+            color=COLORS.get(name),
+            ls=STYLES.get(name, "-"),
+            label=LABELS.get(name, name),
+        )
         f = np.abs(np.asarray(r["force_normal"]) - np.asarray(r["force_desired"]))
         f = np.where(np.asarray(r["in_grasp"]), f, 0.0).max(axis=1)
-        axes[1].plot(r["t"], f, color=COLORS.get(name), lw=0.8)
+        axes[1].plot(r["t"], f, color=COLORS.get(name), ls=STYLES.get(name, "-"), lw=0.8)
     axes[0].set_title("object position error [mm]")
     axes[1].set_title("largest normal-force error of the tips in the grasp [N]")
     for ax in axes:
@@ -214,6 +239,7 @@ def plot_qdot(runs: dict[str, RunRecord], summaries: dict[str, Any], path: Path)
             r["t"],
             np.maximum(jump, 1e-9),
             color=COLORS.get(name),
+            ls=STYLES.get(name, "-"),
             lw=0.7,
             label=LABELS.get(name, name),
         )
