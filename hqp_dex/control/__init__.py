@@ -1,19 +1,32 @@
-"""The controller (sections 3-4): first stage eq. (15) (closed-loop inverse kinematics),
-second stage eq. (16) (parallel force/position control), online force planning, and the
-two-stage controller that combines them."""
+"""The controller (sections 3-4): first stage eq. (15) (closed-loop inverse kinematics) with
+its secondary tasks resolved by the paper's law and supervisor or by hierarchical QPs, second
+stage eq. (16) (parallel force/position control), online force planning, and the two-stage
+controller that combines them."""
 
 from hqp_dex.control.clik import ClikTerms, ClosedLoopIK, pose_error
 from hqp_dex.control.force_planner import HoldingForcePlan, plan_holding_forces
 from hqp_dex.control.force_position import ForcePositionGains, ParallelForcePosition
-from hqp_dex.control.two_stage import ControllerConfig, TickInfo, TwoStageController
+from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
+from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
+from hqp_dex.control.two_stage import (
+    ControllerConfig,
+    SecondaryResolver,
+    TickInfo,
+    TwoStageController,
+)
 
 __all__ = [
     "ClikTerms",
     "ClosedLoopIK",
     "ControllerConfig",
     "ForcePositionGains",
+    "HQPStage",
+    "HQPStageConfig",
     "HoldingForcePlan",
     "ParallelForcePosition",
+    "SecondaryResolver",
+    "Supervisor",
+    "SupervisorConfig",
     "TickInfo",
     "TwoStageController",
     "plan_holding_forces",

@@ -15,9 +15,11 @@ Every control tick (period ``dt``, zero-order hold on the torques):
    object's weight and the measured forces of the other tips in contact
    (:mod:`hqp_dex.control.force_planner`); the other tips in contact keep their nominal force.
 4. *First stage.* ``J~^+ G^T (v~_od + K_o e~_o)`` (eq. 15), the motion of the free tips (approach
-   or retreat) in its null space, then — with a supervisor — the secondary tasks by the complete
-   law of section 4.2 under the three-layer supervisor (eqs. 17-24). The references
-   ``(q_d, eta_d)`` are integrated.
+   or retreat) in its null space, then the secondary tasks, by one of two resolvers
+   (:class:`SecondaryResolver`): the complete law of section 4.2 under the three-layer
+   supervisor (eqs. 17-24, :mod:`hqp_dex.control.supervisor`), or the hierarchy of QPs of
+   :mod:`hqp_dex.control.hqp_stage`, which takes the main task and the free tips' motion as
+   its own levels. The references ``(q_d, eta_d)`` are integrated.
 5. *Second stage* (eq. 16) on the finger joints, joint PD on the others.
 
 The integral of the force errors of the holding tips acts only on their *internal* (squeezing)
