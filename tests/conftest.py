@@ -36,6 +36,24 @@ def surfaces() -> dict[str, Surface]:
     return _SURFACES
 
 
+def one_finger_gripper(joint_limit: float = math.radians(150)):  # type: ignore[no-untyped-def]
+    """A planar gripper of three 0.8 m trunk links and one 0.8 m finger link, 1 kg each (4
+    joints, finger frame ``f1``): the small robot of the supervisor, HQP-stage and plant
+    tests."""
+    from hqp_dex.robots import FingerSpec, GripperSpec, build_planar_grippers
+
+    g = GripperSpec(
+        "g",
+        (0.0, 0.0),
+        0.0,
+        (0.8,) * 3,
+        (1.0,) * 3,
+        (FingerSpec("f1", (0.8,), (1.0,)),),
+        joint_limit=joint_limit,
+    )
+    return build_planar_grippers([g])
+
+
 def random_xi(surface: Surface, rng: np.random.Generator) -> np.ndarray:
     """A random point of the chart domain, away from the singular points."""
     if surface.dim_xi == 1:

@@ -9,12 +9,13 @@ import math
 
 import numpy as np
 import pytest
+from conftest import one_finger_gripper
+from fd import central_diff
 
 from hqp_dex.constraints import JointLimits, WeightedCostSum
 from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
 from hqp_dex.exceptions import ScenarioError, SolverError
 from hqp_dex.hqp import HierarchicalSolver, Level
-from hqp_dex.robots import FingerSpec, GripperSpec, build_planar_grippers
 from hqp_dex.tasks import JointPosition, TaskContext
 from problems.exchange import build_controller, build_cost, build_plant, run_exchange
 
@@ -22,17 +23,8 @@ LIMIT = math.radians(110)
 DT = 0.002
 
 
-def _gripper():
-    g = GripperSpec(
-        "g",
-        (0.0, 0.0),
-        0.0,
-        (0.8,) * 3,
-        (1.0,) * 3,
-        (FingerSpec("f1", (0.8,), (1.0,)),),
-        joint_limit=math.radians(150),
-    )
-    return build_planar_grippers([g])
+def _gripper():  # type: ignore[no-untyped-def]
+    return one_finger_gripper(math.radians(150))
 
 
 class _Switched(JointPosition):
@@ -226,15 +218,6 @@ def test_unchecked_levels_solve_as_checked_ones(rng):
 # ----------------------------------------------------------------- hard rows vs finite differences
 
 
-def _fd(f, q, h=1e-6):
-    cols = []
-    for j in range(q.size):
-        e = np.zeros(q.size)
-        e[j] = h
-        cols.append((f(q + e) - f(q - e)) / (2 * h))
-    return np.array(cols).T
-
-
 def test_hard_rows_match_finite_differences(exchange, rng):
     sc = exchange
     robot = sc.robot
@@ -256,14 +239,14 @@ def test_hard_rows_match_finite_differences(exchange, rng):
         ctx_at(q)
         d, G = col.distance_rows(robot, 10.0)
         assert d.size == 6
-        Gfd = _fd(lambda qq: (ctx_at(qq), col.distance_rows(robot, 10.0)[0])[1], q)
+        Gfd = central_diff(lambda qq: (ctx_at(qq), col.distance_rows(robot, 10.0)[0])[1], q)
         np.testing.assert_allclose(G, Gfd, atol=1e-6)
         _, row = palm.implicit_row(ctx_at(q))
-        rfd = _fd(lambda qq: np.array([palm.implicit_row(ctx_at(qq))[0]]), q)[0]
+        rfd = central_diff(lambda qq: np.array([palm.implicit_row(ctx_at(qq))[0]]), q)[0]
         np.testing.assert_allclose(row, rfd, atol=1e-6)
         w, dw = man.inequality_row(ctx_at(q), margin=100.0)
         assert dw is not None
-        wfd = _fd(lambda qq: np.array([man.inequality_row(ctx_at(qq), 100.0)[0]]), q)[0]
+        wfd = central_diff(lambda qq: np.array([man.inequality_row(ctx_at(qq), 100.0)[0]]), q)[0]
         np.testing.assert_allclose(dw, wfd, atol=1e-5 * max(1.0, abs(w)))
         assert man.inequality_row(ctx_at(q), margin=-100.0)[1] is None
 

@@ -8,14 +8,12 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import one_finger_gripper
 
 from hqp_dex.contact import SoftPad
 from hqp_dex.exceptions import ModelError, ShapeError
 from hqp_dex.robots import (
-    FingerSpec,
-    GripperSpec,
     RobotModel,
-    build_planar_grippers,
     build_spatial_arm_finger,
     rod_inertia,
 )
@@ -43,16 +41,7 @@ def test_unactuated_chain_conserves_energy_under_rk4():
     """A 4-link pendulum released from rest swings freely for 4 s at 2 ms: the energy drift
     stays below 1e-4 of the peak kinetic energy (RK4 is not symplectic; the drift is
     O(dt^4))."""
-    g = GripperSpec(
-        "g",
-        (0.0, 0.0),
-        0.0,
-        (0.8,) * 3,
-        (1.0,) * 3,
-        (FingerSpec("f1", (0.8,), (1.0,)),),
-        joint_limit=math.pi,
-    )
-    robot = build_planar_grippers([g])
+    robot = one_finger_gripper(math.pi)
     p = Plant(robot, None)
     p.reset(q=[0.3, 0.5, -0.4, 0.2])
     E0 = p.energy()

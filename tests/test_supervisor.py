@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import one_finger_gripper
 
 from hqp_dex.constraints import JointLimits, WeightedCostSum
 from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
@@ -19,16 +20,7 @@ JUMP_BOUND = 0.05  # [rad/s] largest commanded-velocity change between ticks at 
 
 
 def _run(mu: float = 20.0, T: float = 6.0):
-    g = GripperSpec(
-        "g",
-        (0.0, 0.0),
-        0.0,
-        (0.8,) * 3,
-        (1.0,) * 3,
-        (FingerSpec("f1", (0.8,), (1.0,)),),
-        joint_limit=math.radians(150),
-    )
-    robot = build_planar_grippers([g])
+    robot = one_finger_gripper(math.radians(150))
     # A drives joint 0 along a target that leaves the safe range and comes back; B holds joint 2
     A = JointPosition([0], [math.radians(90)], name="A", gain=2.0)
     B = JointPosition([2], [0.3], name="B", gain=2.0)

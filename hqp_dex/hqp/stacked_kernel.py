@@ -889,6 +889,55 @@ def _feasible(
 
 
 @numba.njit(cache=True)
+def _refactor_and_solve(
+    ok: bool,
+    A: FloatArray,
+    b: FloatArray,
+    a_off: IntArray,
+    C: FloatArray,
+    lo: FloatArray,
+    up: FloatArray,
+    c_off: IntArray,
+    w_rows: IntArray,
+    w_up: BoolArray,
+    nw: int,
+    w_pos: IntArray,
+    a_rn2: FloatArray,
+    c_rn2: FloatArray,
+    rank_tol: float,
+    feas_tol: float,
+    S: FloatArray,
+    tau: FloatArray,
+    Lm: FloatArray,
+    t: FloatArray,
+    src: IntArray,
+    lv_start: IntArray,
+    lv_end: IntArray,
+    lv_hend: IntArray,
+    ist: IntArray,
+    fst: FloatArray,
+    gi: IntArray,
+    gc: FloatArray,
+    gs: FloatArray,
+    tmp: FloatArray,
+    xw: FloatArray,
+) -> tuple[bool, int]:
+    """After a change of the working set whose update gave ``ok``: a full factorization of
+    the stack when the update failed, then :func:`_solve`; ``(ok, exact)``."""
+    if not ok:
+        ok = _full(
+            A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, a_rn2, c_rn2, rank_tol, S, tau,
+            Lm, t, src, w_pos, lv_start, lv_end, lv_hend, ist, fst,
+        )  # fmt: skip
+    if not ok:
+        return False, 0
+    return _solve(
+        A, C, lo, up, w_rows, w_up, nw, w_pos, lv_start, lv_end, lv_hend, rank_tol, feas_tol,
+        S, tau, Lm, t, src, ist, fst, gi, gc, gs, tmp, xw,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True)
 def stacked_active_set(
     A: FloatArray,
     b: FloatArray,
@@ -1087,18 +1136,14 @@ def stacked_active_set(
             ok = ist[_NG] <= g_max and _remove(
                 A, q, c_rn2[r], rank_tol, Lm, t, src, ist, fst, gi, gc, gs
             )
-            if not ok:  # rotations exhausted (or rounding): factorize the stack anew
-                ok = _full(
-                    A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, a_rn2, c_rn2,
-                    rank_tol, S, tau, Lm, t, src, w_pos, lv_start, lv_end, lv_hend, ist,
-                    fst,
-                )  # fmt: skip
+            # the update failed (rotations exhausted, rounding, a dependent row): factorize
+            # the stack anew to know; then the solution of the new stack
             iterations += 1
-            if ok:
-                ok, exact = _solve(
-                    A, C, lo, up, w_rows, w_up, nw, w_pos, lv_start, lv_end, lv_hend,
-                    rank_tol, feas_tol, S, tau, Lm, t, src, ist, fst, gi, gc, gs, tmp, xw,
-                )  # fmt: skip
+            ok, exact = _refactor_and_solve(
+                ok, A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, w_pos, a_rn2, c_rn2,
+                rank_tol, feas_tol, S, tau, Lm, t, src, lv_start, lv_end, lv_hend, ist, fst,
+                gi, gc, gs, tmp, xw,
+            )  # fmt: skip
             if not ok:
                 return NOT_THIS_PATH, x, w_rows[:0].copy(), w_up[:0].copy(), iterations
         # ratio test along x -> xw over the rows not held
@@ -1153,18 +1198,14 @@ def stacked_active_set(
                 A, C, q, mA + block, bound, c_rn2[block], rank_tol, S, tau, Lm, t, src, ist,
                 fst, gi, gc, gs, tmp,
             )  # fmt: skip
-            if not ok:  # rotations exhausted, or a dependent row: factorize anew to know
-                ok = _full(
-                    A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, a_rn2, c_rn2,
-                    rank_tol, S, tau, Lm, t, src, w_pos, lv_start, lv_end, lv_hend, ist,
-                    fst,
-                )  # fmt: skip
+            # the update failed (rotations exhausted, rounding, a dependent row): factorize
+            # the stack anew to know; then the solution of the new stack
             iterations += 1
-            if ok:
-                ok, exact = _solve(
-                    A, C, lo, up, w_rows, w_up, nw, w_pos, lv_start, lv_end, lv_hend,
-                    rank_tol, feas_tol, S, tau, Lm, t, src, ist, fst, gi, gc, gs, tmp, xw,
-                )  # fmt: skip
+            ok, exact = _refactor_and_solve(
+                ok, A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, w_pos, a_rn2, c_rn2,
+                rank_tol, feas_tol, S, tau, Lm, t, src, lv_start, lv_end, lv_hend, ist, fst,
+                gi, gc, gs, tmp, xw,
+            )  # fmt: skip
             if not ok:
                 return NOT_THIS_PATH, x, w_rows[:0].copy(), w_up[:0].copy(), iterations
             continue
