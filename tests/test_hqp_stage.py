@@ -323,3 +323,34 @@ def test_a_forced_infeasible_tick_in_the_exchange_is_logged_and_the_run_goes_on(
     kinds = [(e.task, e.kind) for e in ctrl.events]
     assert ("hard", "infeasible") in kinds
     assert stage.statistics()["least_violation_ticks"] >= 1
+
+
+def test_chart_domain_rows_keep_a_passive_joint_inside_its_chart():
+    """A finger on a chart with finite bounds (a latitude in (-pi/2, pi/2), as on a sphere):
+    a task pushing its chart coordinate out stops it at the bound minus the margin."""
+    from types import SimpleNamespace
+
+    from hqp_dex.spaces import PLANAR
+    from hqp_dex.tasks.task import Task, TaskValue
+
+    robot = _gripper()
+    surface = SimpleNamespace(lower=np.array([-math.pi / 2]), upper=np.array([math.pi / 2]))
+    finger = SimpleNamespace(surface=surface, space=PLANAR, varying=np.array([0, 1]), n_eta=2)
+
+    class PushXi(Task):
+        def compute(self, ctx):
+            J = np.zeros((1, ctx.n))
+            J[0, ctx.xi_columns(0)[0]] = 1.0
+            return TaskValue(np.array([ctx.eta[0, 0]]), J)
+
+    task = PushXi("push", 1, gain=5.0, desired=np.array([3.0]))
+    stage = _stage([task], robot, passive_velocity_limit=5.0, domain_margin=1e-3)
+    q, eta = np.zeros(4), np.array([[1.4, 0.0]])
+    for k in range(400):
+        robot.update(q)
+        ctx = TaskContext.build(robot, q, eta, (finger,), (0,), np.zeros(2), np.eye(2))
+        tick = stage.step(k * DT, ctx, np.zeros((0, 6)), np.zeros(6))
+        q = q + DT * tick.qdot[:4]
+        eta[0, 0] += DT * tick.qdot[4]
+        assert eta[0, 0] <= math.pi / 2 - 1e-3 + 1e-9
+    assert eta[0, 0] > math.pi / 2 - 2e-3  # it was pushed there
