@@ -354,3 +354,33 @@ def test_chart_domain_rows_keep_a_passive_joint_inside_its_chart():
         eta[0, 0] += DT * tick.qdot[4]
         assert eta[0, 0] <= math.pi / 2 - 1e-3 + 1e-9
     assert eta[0, 0] > math.pi / 2 - 2e-3  # it was pushed there
+
+
+def test_the_palm_row_keeps_the_palm_outside_the_surface_S():
+    """A posture task drives the palm into the surface S of eq. (32) around an object: the
+    hard row stops it on S (F <= 0 at every tick, to the second-order error of the one-tick
+    linearisation) while the redundant joints let the posture task go on."""
+    from hqp_dex.tasks import PalmDistance
+
+    robot = _gripper()
+    q = np.array([0.3, 0.2, 0.1, 0.0])
+    robot.update(q)
+    p_palm, _ = robot.frame_pose("palm_g")
+    # S: a circle of radius 0.3 m whose centre is 0.4 m ahead of the palm as joint 0 turns
+    J0 = robot.frame_jacobian("palm_g")[:2, 0]
+    centre = p_palm + 0.4 * J0 / np.linalg.norm(J0)
+    palm = PalmDistance("palm_g", (0.3, 0.3), name="palm")
+    push = JointPosition([0], [1.2], name="push", gain=0.5)  # swings the palm towards it
+    stage = _stage([push, palm], robot, distance_gain=0.5)
+    F_max = -np.inf
+    for k in range(1500):
+        robot.update(q)
+        ctx = TaskContext.build(robot, q, np.zeros((1, 2)), (), (), centre, np.eye(2))
+        F_max = max(F_max, palm.value(ctx))
+        tick = stage.step(k * DT, ctx, np.zeros((0, 4)), np.zeros(4))
+        q = q + DT * tick.qdot
+    assert F_max <= 1e-6
+    assert F_max > -1e-2  # it was driven onto S
+    # the posture task goes on with the other joints keeping the palm on S
+    assert stage.statistics()["levels"]["push"]["unsatisfied"] == 0
+    assert q[0] > 0.9

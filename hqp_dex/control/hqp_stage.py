@@ -20,7 +20,7 @@ in conflict. Here the same task and constraint objects build, every tick, a hier
    - finger collisions, ``d_ii' >= d_s`` (the distance of eqs. 34-35) for the couples closer
      than ``d_s + collision_margin``;
    - palm-object distance, ``F(p_c^o) <= 0`` (the surface ``S`` of eq. 32: the palm stays
-     outside it);
+     outside it), for palms within ``palm_margin`` of it;
    - the chart domains of the passive joints (finite bounds of ``xi``, with a margin).
 2. **main**: the grasp closure of eq. (15), ``J~ q~_dot = J~ (J~^+ G^T (v~_od + K_o e~_o))``
    (the analytical main-task velocity gives the targets, so both controllers pursue the same
@@ -106,6 +106,7 @@ class HQPStageConfig:
         distance_gain: Damper gain of finger distances and the palm surface, in ``(0, 1]``.
         collision_margin: Couples of fingers closer than ``d_s`` plus this get a row [m].
         manipulability_margin: Fingers with ``w < w_bar`` plus this get a row.
+        palm_margin: Palms with ``F > -palm_margin`` (``F`` of eq. 32, 0 on ``S``) get a row.
         domain_margin: Margin inside finite chart bounds [unit of xi].
         transition: ``"intermediate"`` or ``"rho"`` (see the module docstring).
         mu: ``mu`` of the activations [1/s] (the paper's transition rate).
@@ -121,6 +122,7 @@ class HQPStageConfig:
     distance_gain: float = 0.5
     collision_margin: float = 0.1
     manipulability_margin: float = 0.5
+    palm_margin: float = 0.5
     domain_margin: float = 1e-3
     transition: str = "intermediate"
     mu: float = 5.0
@@ -140,7 +142,7 @@ class HQPStageConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} should be finite and > 0 but got {v!r}")
-        for name in ("collision_margin", "manipulability_margin", "domain_margin"):
+        for name in ("collision_margin", "manipulability_margin", "palm_margin", "domain_margin"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} should be finite and >= 0 but got {v!r}")
@@ -238,6 +240,7 @@ class HQPStage:
             self._solver(int(n))
             self._solver(int(n), hat=True)
         self._eye: dict[int, FloatArray] = {}
+        self._v_lo: dict[int, FloatArray] = {}
         self._bounded_cache: dict[int, bool] = {}
         self._beyond: tuple[FloatArray, FloatArray, FloatArray] | None = None
         self._palm_F = np.full(len(self.tasks), np.nan)
@@ -469,17 +472,26 @@ class HQPStage:
         n, nq = ctx.n, robot.nq
         T = cfg.period
         # velocity bounds of q~_dot merged with the limit and domain dampers
-        v_lo = np.empty(n)
-        v_lo[:nq] = -cfg.joint_velocity_limit
-        v_lo[nq:] = -cfg.passive_velocity_limit
+        v_lo = self._v_lo.get(n)
+        if v_lo is None:
+            v_lo = self._v_lo[n] = np.empty(n)
+            v_lo[:nq] = -cfg.joint_velocity_limit
+            v_lo[nq:] = -cfg.passive_velocity_limit
+        if cfg.slide_rate_limit is not None:
+            v_lo = v_lo.copy()
         v_up = -v_lo
         l_lo = np.full(n, -np.inf)
         l_up = np.full(n, np.inf)
         jl = self.joint_limits
         if jl is not None:
-            idx = np.arange(nq) if jl.joints is None else jl.joints
-            l_lo[idx] = cfg.limit_gain * (jl.lower - ctx.q[idx]) / T
-            l_up[idx] = cfg.limit_gain * (jl.upper - ctx.q[idx]) / T
+            if jl.joints is None:
+                qq = ctx.q
+                l_lo[:nq] = (cfg.limit_gain / T) * (jl.lower - qq)
+                l_up[:nq] = (cfg.limit_gain / T) * (jl.upper - qq)
+            else:
+                qq = ctx.q[jl.joints]
+                l_lo[jl.joints] = (cfg.limit_gain / T) * (jl.lower - qq)
+                l_up[jl.joints] = (cfg.limit_gain / T) * (jl.upper - qq)
         for i in ctx.active:
             surface = ctx.fingers[i].surface
             if cfg.slide_rate_limit is None and not self._bounded(surface):
@@ -511,7 +523,7 @@ class HQPStage:
             self._beyond = None
         # C_Sigma of eq. (19), logged for comparison (never used in the command)
         C = 0.0
-        if jl is not None:
+        if jl is not None and (float(qq.min()) <= jl.lower or float(qq.max()) > jl.upper):
             C += self._w_jl * float(jl.terms(ctx.q)[0].sum())
         # finger collisions: d + T d_dot >= d_s, damped
         if self.collision is not None:
@@ -527,14 +539,17 @@ class HQPStage:
                 C += self._w_ca * float(np.sum(col.k * (col.d_s - near) / near**2))
         self._cost = C
         # palms outside the surface S of eq. (32): F + T F_dot <= 0, damped
+        # (rows only within palm_margin of S: farther, no tick can reach it)
         for k in self._palms:
             task = self.tasks[k]
             assert isinstance(task, PalmDistance)
-            F, row = task.implicit_row(ctx)
+            F = task.value(ctx)
             self._palm_F[k] = F
-            rows.append((row * s)[None, :])
-            lows.append(np.array([-np.inf]))
-            ups.append(np.array([-cfg.distance_gain * F / T]))
+            if F + cfg.palm_margin > 0.0:
+                F, row = task.implicit_row(ctx)
+                rows.append((row * s)[None, :])
+                lows.append(np.array([-np.inf]))
+                ups.append(np.array([-cfg.distance_gain * F / T]))
         return np.vstack(rows), np.concatenate(lows), np.concatenate(ups)
 
     def _bounded(self, surface: object) -> bool:
@@ -560,13 +575,19 @@ class HQPStage:
             st.solves += 1
             st.iterations += int(rec.iterations)
             st.fallbacks += int(rec.fallback)
-            r, w = lv.residual(sol.x), lv.slack(sol.x)
-            if (r.size and float(np.max(np.abs(r))) > tol) or (
-                w.size and float(np.max(np.abs(w))) > tol
-            ):
+            r2 = 0.0
+            if lv.m:
+                r = lv.A @ sol.x - lv.b
+                r2 = float(r @ r)
+            w2 = 0.0
+            if lv.p:
+                cx = lv.C @ sol.x
+                w = np.maximum(lv.lower - cx, 0.0) + np.maximum(cx - lv.upper, 0.0)
+                w2 = float(w @ w)
+            if r2 + w2 > tol * tol:
                 st.unsatisfied += 1
             if lv.name in (HARD, BEYOND):
-                violation = math.hypot(violation, float(np.sqrt(w @ w)))
+                violation = math.hypot(violation, math.sqrt(w2))
         infeasible = violation > 1e-9
         if infeasible:
             self._stats.least_violation_ticks += 1

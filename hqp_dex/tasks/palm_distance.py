@@ -48,6 +48,11 @@ class PalmDistance(Task):
         s = p / self.axes
         return 1.0 - float(s @ s), -2.0 * s / self.axes
 
+    def value(self, ctx: TaskContext) -> float:
+        """``F(p_c^o)`` at ``ctx`` (positive inside ``S``)."""
+        p, _ = ctx.robot.frame_pose(self.palm)
+        return self.implicit(ctx.R_o.T @ (p - ctx.p_o))[0]
+
     def implicit_row(self, ctx: TaskContext) -> tuple[float, np.ndarray]:
         """``F(p_c^o)`` and ``dF/dq~`` ``(ctx.n,)`` at any palm position, inside ``S`` or not:
         the row of the hard level of the HQP first stage (``F <= 0`` linearised,
