@@ -276,7 +276,7 @@ def test_hqp_completes_the_exchange_with_no_hard_level_violation(runs, exchange)
     assert r["phase"][-1] == "released"
     assert not r["in_grasp"][-1, 0] and not r["in_grasp"][-1, 1]
     assert r["in_contact"][-1, 2] and r["in_contact"][-1, 3]
-    assert not s["object_dropped"]
+    assert not s["object_dropped"] and s["contacts_lost"] == 0
     assert s["object_position_error_final_m"] < 5e-3
     assert hi > lo
 
@@ -384,3 +384,28 @@ def test_the_palm_row_keeps_the_palm_outside_the_surface_S():
     # the posture task goes on with the other joints keeping the palm on S
     assert stage.statistics()["levels"]["push"]["unsatisfied"] == 0
     assert q[0] > 0.9
+
+
+def test_the_rate_bound_is_a_smooth_saturation_of_the_velocity_the_level_adds(rng):
+    from hqp_dex.hqp.laws import pinv
+
+    n = 8
+    s = rng.uniform(0.1, 1.0, n)
+    A_above = rng.normal(size=(3, n))
+    P = np.eye(n) - pinv(A_above, 1e-12) @ A_above
+    A_y = rng.normal(size=(1, n))
+    task = JointPosition([0], [0.0], name="t", max_rate=0.8)
+    R = A_y @ P
+    for scale in (1e-3, 1.0, 1e3):
+        b = np.array([scale])
+        b2, P2 = HQPStage._bounded_target(task, A_y, b, P, s)
+        u = s * (pinv(R, 1e-12) @ b)
+        u2 = s * (pinv(R, 1e-12) @ b2)
+        assert np.linalg.norm(u2) < 0.8
+        ratio = np.linalg.norm(u) / 0.8
+        assert np.linalg.norm(u2) == pytest.approx(np.linalg.norm(u) / math.sqrt(1 + ratio**2))
+        # the projector for the levels below removes the level's direction
+        np.testing.assert_allclose(R @ P2, 0.0, atol=1e-12)
+    # a task dependent on the rows above: no velocity asked
+    b3, _ = HQPStage._bounded_target(task, A_above[:1], np.array([1.0]), P, s)
+    assert b3[0] == 0.0

@@ -27,9 +27,9 @@ in conflict. Here the same task and constraint objects build, every tick, a hier
    task), then, one level lower, the free tips' approach or retreat motion
    ``J_a q~_dot = v_a``.
 3. **secondary**, in the paper's order: ``eps_f``, ``eps_m`` (eqs. 25-28) as equalities
-   ``J_t q~_dot = K_t e_t`` (the target scaled down when the velocity that meets it in the
-   main task's null space would exceed the task's ``max_rate``, as the analytical law bounds
-   its command); manipulability
+   ``J_t q~_dot = K_t e_t`` (the target scaled so that the velocity that meets it in what
+   the levels above leave free stays below the task's ``max_rate``, a smooth saturation
+   where the analytical law clips its command); manipulability
    as the inequality ``dw_i/dq q_dot >= K_w (w_bar - w_i)`` (``w_i >= w_bar``, eqs. 29-30; rows
    only within ``manipulability_margin`` of the threshold, where a one-tick step can reach
    it). The palm task of eq. (32) is a hard row of level 1.
@@ -67,10 +67,11 @@ from numpy.typing import NDArray
 from hqp_dex.constraints.collision import FingerCollision
 from hqp_dex.constraints.cost import WeightedCostSum
 from hqp_dex.constraints.joint_limits import JointLimits
-from hqp_dex.control.redundancy import null_projector, weighted_pinv
+from hqp_dex.control.redundancy import null_projector
 from hqp_dex.control.supervisor import SupervisorTick, TaskEvent
 from hqp_dex.exceptions import SolverError
 from hqp_dex.hqp import HierarchicalSolver, HierarchySolution, Level
+from hqp_dex.hqp.laws import pinv
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.tasks.manipulability import Manipulability
 from hqp_dex.tasks.palm_distance import PalmDistance
@@ -232,6 +233,7 @@ class HQPStage:
         ]
         self._manip = [k for k, t in enumerate(self.tasks) if isinstance(t, Manipulability)]
         self._palms = [k for k, t in enumerate(self.tasks) if isinstance(t, PalmDistance)]
+        self._bound_rates = any(self.tasks[k].max_rate is not None for k in self._equality)
         if sizes is None:
             nmax = robot.nq + len(robot.finger_frames) * robot.space.dim_eta
             sizes = range(robot.nq, nmax + 1)
@@ -340,7 +342,7 @@ class HQPStage:
         rho = np.zeros(len(self.tasks))
         in_stack = np.zeros(len(self.tasks), dtype=bool)
         secondary: list[list[_Rows]] = []
-        N_c = N_main
+        P: FloatArray | None = None  # projector onto what the levels above leave free (y)
         for k in self._equality:
             task = self.tasks[k]
             if not task.applicable(ctx):
@@ -349,9 +351,14 @@ class HQPStage:
             sigma[k] = v.sigma[0]
             present.add(task.name)
             in_stack[k] = True
-            if N_c is None and task.max_rate is not None:
-                N_c = null_projector(J_main, n, w_inv)
-            secondary.append([_Rows(task.name, v.J * s, self._target(task, v, w_inv, N_c))])
+            A_y = v.J * s
+            b = task.gain * task.error(v)
+            if self._bound_rates:
+                if P is None:
+                    N = null_projector(J_main, n, w_inv) if N_main is None else N_main
+                    P = N * (s[None, :] / s[:, None])  # S^-1 N_W S, S = W^(-1/2)
+                b, P = self._bounded_target(task, A_y, b, P, s)
+            secondary.append([_Rows(task.name, A_y, b)])
         C_m, lo_m = [], []
         for k in self._manip:
             task = self.tasks[k]
@@ -444,24 +451,37 @@ class HQPStage:
 
     # ------------------------------------------------------------------ internals
 
-    def _target(
-        self, task: Task, v: TaskValue, w_inv: FloatArray | None, N_c: FloatArray | None
-    ) -> FloatArray:
-        """``K_t e_t``, scaled down when the velocity that meets it in the null space of the
-        main task, ``(J_t N)^+ K_t e_t`` with ``N = N(J_main)`` (weighted), would exceed the
-        task's ``max_rate``: the bound of the analytical law
-        (:func:`~hqp_dex.control.redundancy.complete_law`) on the velocity the level adds.
-        (The analytical law bounds ``N J_t^+ K_t e_t``, which does not meet the task when
-        ``J_t`` and ``J_main`` are not orthogonal; the hierarchy meets it exactly, so the
-        bound is on that velocity. Only the main task is taken as above: in the exchange the
-        residuals are the first secondary tasks and ``eps_m`` moves the same contact
-        points.)"""
-        b = task.gain * task.error(v)
-        if task.max_rate is not None and N_c is not None and np.any(v.J):
-            norm = float(np.linalg.norm(weighted_pinv(v.J @ N_c, w_inv) @ b))
-            if norm > task.max_rate:
-                b = b * (task.max_rate / norm)
-        return b
+    @staticmethod
+    def _bounded_target(
+        task: Task, A_y: FloatArray, b: FloatArray, P: FloatArray, s: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The target ``K_t e_t`` of an equality task, scaled so that the velocity that meets
+        it in what the levels above leave free stays below the task's ``max_rate``; and the
+        projector for the levels below.
+
+        With ``P`` the projector onto the directions the levels above leave free (in ``y``)
+        and ``R = A_y P``, the level adds ``u = s * (R^+ b)`` to ``q~_dot``, of norm ``|u|``.
+        The target is scaled by ``1 / sqrt(1 + (|u| / max_rate)^2)``: a smooth saturation,
+        ``|u|`` when it is small, ``max_rate`` when it is large. The analytical law
+        (:func:`~hqp_dex.control.redundancy.complete_law`) clips its term's norm at
+        ``max_rate``; here a clip would put a kink in the commanded velocity (a step of
+        acceleration) when the bound is reached, which the hierarchy transmits undiminished
+        to the joints (it meets the task exactly, where the analytical law's
+        ``N J_t^+ K_t e_t`` does not): in the exchange such a step made a 3 N sliding tip lose
+        its contact for 18 ticks; with the smooth saturation it keeps it. Near an algorithmic
+        singularity (``R`` small: the task nearly dependent on the rows above) the target
+        shrinks and the velocity stays bounded. Inequality rows are not counted (none binds
+        in the exchange's tasks)."""
+        R = A_y @ P
+        RRt = R @ R.T
+        scale = float(np.trace(RRt))
+        if scale <= 1e-24:
+            return b * 0.0, P
+        R_pinv = R.T / float(RRt[0, 0]) if R.shape[0] == 1 else pinv(R, 1e-10 * math.sqrt(scale))
+        if task.max_rate is not None:
+            norm = float(np.linalg.norm(s * (R_pinv @ b)))
+            b = b / math.sqrt(1.0 + (norm / task.max_rate) ** 2)
+        return b, P - R_pinv @ R
 
     def _hard_rows(
         self, ctx: TaskContext, s: FloatArray
