@@ -378,7 +378,7 @@ def qdot_jumps(record: RunRecord, window: int = 3) -> dict[str, Any]:
     for te, kind, task in zip(
         record["event_t"], record["event_kind"], record["event_task"], strict=True
     ):
-        k = round(float(te) / dt)
+        k = round((float(te) - float(t[0])) / dt)
         if k >= 1:
             ticks.setdefault(k, []).append(f"{task} {kind}")
     jumps: list[dict[str, Any]] = []

@@ -168,8 +168,11 @@ def test_a_solver_failure_falls_back_to_the_main_task_command(monkeypatch):
     tick = stage.step(0.0, _ctx(robot, np.zeros(4)), np.zeros((0, 4)), main)
     np.testing.assert_array_equal(tick.qdot, main)
     assert math.isnan(tick.extras["hard_violation"])
-    assert stage.statistics()["failures"] == 1
-    assert any(e.kind == "failure" for e in stage.events)
+    # the task enters at t = 0: the transition's x^ fails first (that tick would blend as
+    # rho does), then the tick's own solve
+    assert stage.statistics()["failures"] == 2
+    reasons = [e.reason for e in stage.events if e.kind == "failure"]
+    assert reasons[0].startswith("x^ of the transition") and "eq. (15)" in reasons[1]
 
 
 def test_configuration_errors_are_clear():
@@ -387,25 +390,49 @@ def test_the_palm_row_keeps_the_palm_outside_the_surface_S():
 
 
 def test_the_rate_bound_is_a_smooth_saturation_of_the_velocity_the_level_adds(rng):
+    """The velocity a bounded level adds, measured by solving the hierarchy with and without
+    it, is the smooth saturation of its unbounded step, also near an algorithmic singularity
+    (a task row almost dependent on the rows above)."""
     from hqp_dex.hqp.laws import pinv
 
-    n = 8
+    n, max_rate = 8, 0.8
     s = rng.uniform(0.1, 1.0, n)
-    A_above = rng.normal(size=(3, n))
-    P = np.eye(n) - pinv(A_above, 1e-12) @ A_above
-    A_y = rng.normal(size=(1, n))
-    task = JointPosition([0], [0.0], name="t", max_rate=0.8)
-    R = A_y @ P
-    for scale in (1e-3, 1.0, 1e3):
-        b = np.array([scale])
-        b2, P2 = HQPStage._bounded_target(task, A_y, b, P, s)
-        u = s * (pinv(R, 1e-12) @ b)
-        u2 = s * (pinv(R, 1e-12) @ b2)
-        assert np.linalg.norm(u2) < 0.8
-        ratio = np.linalg.norm(u) / 0.8
-        assert np.linalg.norm(u2) == pytest.approx(np.linalg.norm(u) / math.sqrt(1 + ratio**2))
-        # the projector for the levels below removes the level's direction
-        np.testing.assert_allclose(R @ P2, 0.0, atol=1e-12)
-    # a task dependent on the rows above: no velocity asked
-    b3, _ = HQPStage._bounded_target(task, A_above[:1], np.array([1.0]), P, s)
-    assert b3[0] == 0.0
+    A0, b0 = rng.normal(size=(3, n)), rng.normal(size=3)
+    above = Level(A=A0, b=b0)
+    y_above = HierarchicalSolver(n).solve([above]).x
+    P = np.eye(n) - pinv(A0, 1e-12) @ A0
+    task = JointPosition([0], [0.0], name="t", max_rate=max_rate)
+    rows = {
+        "generic": rng.normal(size=(1, n)),
+        "near-singular": A0[:1] + 1e-6 * rng.normal(size=(1, n)),
+    }
+    for name, A_y in rows.items():
+        for target in (1e-3, 1.0, 1e3):
+            b = np.array([target])
+            b2, P2, y2 = HQPStage._bounded_target(task, A_y, b, P, y_above, s)
+            x = HierarchicalSolver(n).solve([above, Level(A=A_y, b=b2)]).x
+            added = float(np.linalg.norm(s * (x - y_above)))
+            full = float(np.linalg.norm(s * (pinv(A_y @ P, 1e-14) @ (b - A_y @ y_above))))
+            assert added <= max_rate * (1 + 1e-6), name
+            assert added == pytest.approx(full / math.sqrt(1 + (full / max_rate) ** 2), rel=1e-6)
+            np.testing.assert_allclose(y2, x, atol=1e-9 * max(1.0, float(np.abs(x).max())))
+            np.testing.assert_allclose(A_y @ P @ P2, 0.0, atol=1e-9)
+    # a task dependent on the rows above keeps what they do and asks nothing more
+    b3, P3, y3 = HQPStage._bounded_target(task, A0[:1], np.array([5.0]), P, y_above, s)
+    np.testing.assert_allclose(b3, A0[:1] @ y_above)
+    assert P3 is P and y3 is y_above
+
+
+def test_reset_starts_a_new_run():
+    robot = _gripper()
+    A = JointPosition([2], [0.3], name="A", gain=2.0)
+    stage = _stage([A], robot)
+    q = np.zeros(4)
+    for k in range(100):
+        stage.step(5.0 + k * DT, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+    assert stage.events and stage.statistics()["levels"]["A"]["solves"] == 100
+    stage.reset()
+    assert not stage.events and stage.statistics()["levels"] == {}
+    tick = stage.step(0.0, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+    assert tick.rho[0] == 0.0  # A enters again, from the start of its transition
+    assert [e.kind for e in stage.events] == ["inserted"]

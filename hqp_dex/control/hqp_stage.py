@@ -38,15 +38,19 @@ in conflict. Here the same task and constraint objects build, every tick, a hier
    final minimal-norm stage, in the variables ``y = W^(1/2) q~_dot``. No constraint cost and no
    supervisor: the constraints are hard rows and hold by construction.
 
-**Transitions** (tasks that enter the stack: ``eps_f``/``eps_m`` when every contact has
-settled, the free tips' retreat at the release). ``"intermediate"`` (default): the
+**Transitions** (rows that enter the stack: ``eps_f``/``eps_m`` when every contact has
+settled, the free tips' approach at the start and their retreat at the release; the first
+command therefore starts from rest, where the analytical law starts the approach at full
+speed). ``"intermediate"`` (default): the
 intermediate desired values of Lee, Mansard & Park (IEEE T-RO 2012): with the activation
 ``h(t) = 1 - exp(-mu (t - tau))`` since the entry at ``tau`` (the profile of the paper's
 ``rho``), the entering level's target is ``b' = h b + (1 - h) A x^``, where ``x^`` solves the
 hierarchy without the entering rows. At ``h = 0`` the extra rows are met by ``x^`` itself, so
 the solution is ``x^`` (continuous); priorities stay strict at every ``h``; one extra solve per
-tick while a transition runs. ``"rho"``: the paper's blending, ``b' = h b`` (the baseline: in
-a strict hierarchy, a row with target 0 freezes its task directions at once, a jump). Rows
+tick while a transition runs (a transition ends when ``h > 0.999``, the rest applied at
+once; if that extra solve fails, the tick blends as ``"rho"`` does). ``"rho"``: the paper's
+blending, ``b' = h b`` (the baseline: in a strict hierarchy, a row with target 0 freezes its
+task directions at once, a jump). Rows
 that leave (closure rows of a releasing tip, the residuals when the contact points stop
 sliding) leave at once: their Jacobians no longer exist.
 
@@ -89,6 +93,7 @@ BEYOND = "hard: limits beyond reach"
 CLOSURE = "closure"
 FREE = "free tips"
 MANIPULABILITY = "manipulability"
+RANK_TOL = 1e-10  # relative: rows below it count as dependent on the rows above
 _ACTIVE = 1.0 - 1e-3  # activation at which a transition ends (the rest, 1e-3 of it, at once)
 
 
@@ -283,7 +288,18 @@ class HQPStage:
 
     def _activation(self, key: str, t: float) -> float:
         tau = self._since.setdefault(key, t)
-        return 1.0 - math.exp(-self.config.mu * (t - tau))
+        return 1.0 - math.exp(-self.config.mu * max(t - tau, 0.0))
+
+    def reset(self) -> None:
+        """Forget the transitions, the warm starts, the statistics and the event log (a new
+        run)."""
+        self._since.clear()
+        self._stats = _Stats()
+        self._infeasible = False
+        self.events = []
+        self.last_solution = None
+        for sv in self._solvers.values():
+            sv.reset()
 
     def step(
         self,
@@ -343,6 +359,7 @@ class HQPStage:
         in_stack = np.zeros(len(self.tasks), dtype=bool)
         secondary: list[list[_Rows]] = []
         P: FloatArray | None = None  # projector onto what the levels above leave free (y)
+        y_acc = main / s  # what they command (y): eq. (15) and the free tips, least W-norm
         for k in self._equality:
             task = self.tasks[k]
             if not task.applicable(ctx):
@@ -357,7 +374,7 @@ class HQPStage:
                 if P is None:
                     N = null_projector(J_main, n, w_inv) if N_main is None else N_main
                     P = N * (s[None, :] / s[:, None])  # S^-1 N_W S, S = W^(-1/2)
-                b, P = self._bounded_target(task, A_y, b, P, s)
+                b, P, y_acc = self._bounded_target(task, A_y, b, P, y_acc, s)
             secondary.append([_Rows(task.name, A_y, b)])
         C_m, lo_m = [], []
         for k in self._manip:
@@ -416,8 +433,16 @@ class HQPStage:
         try:
             if moving:
                 self._stats.transition_ticks += 1
+                x_hat = None
                 if cfg.transition == "intermediate":
-                    x_hat = self._solver(n, hat=True).solve(levels(True)).x
+                    try:
+                        x_hat = self._solver(n, hat=True).solve(levels(True)).x
+                    except SolverError as exc:  # this tick blends as rho does
+                        self._stats.failures += 1
+                        events.append(
+                            TaskEvent(t, "hqp", "failure", f"x^ of the transition ({exc})")
+                        )
+                if x_hat is not None:
                     for g in moving:
                         a = h[g.key]
                         g.b = a * g.b + (1.0 - a) * (g.A @ x_hat)
@@ -453,35 +478,46 @@ class HQPStage:
 
     @staticmethod
     def _bounded_target(
-        task: Task, A_y: FloatArray, b: FloatArray, P: FloatArray, s: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """The target ``K_t e_t`` of an equality task, scaled so that the velocity that meets
-        it in what the levels above leave free stays below the task's ``max_rate``; and the
-        projector for the levels below.
+        task: Task,
+        A_y: FloatArray,
+        b: FloatArray,
+        P: FloatArray,
+        y_acc: FloatArray,
+        s: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The target of an equality task, scaled so that the velocity the level adds stays
+        below the task's ``max_rate``; the projector and the accumulated command for the
+        levels below.
 
-        With ``P`` the projector onto the directions the levels above leave free (in ``y``)
-        and ``R = A_y P``, the level adds ``u = s * (R^+ b)`` to ``q~_dot``, of norm ``|u|``.
-        The target is scaled by ``1 / sqrt(1 + (|u| / max_rate)^2)``: a smooth saturation,
-        ``|u|`` when it is small, ``max_rate`` when it is large. The analytical law
+        With ``P`` the projector onto the directions the levels above leave free and
+        ``y_acc`` what they command (both in ``y``), ``R = A_y P`` and ``r = b - A_y y_acc``
+        (what is asked beyond what is already done), the level adds ``du = R^+ r`` (least
+        norm), ``|s * du|`` in ``q~_dot``. The target becomes ``A_y y_acc + alpha r`` with
+        ``alpha = 1 / sqrt(1 + (|s * du| / max_rate)^2)``: a smooth saturation, the full step
+        when it is small, ``max_rate`` when it is large. The analytical law
         (:func:`~hqp_dex.control.redundancy.complete_law`) clips its term's norm at
         ``max_rate``; here a clip would put a kink in the commanded velocity (a step of
         acceleration) when the bound is reached, which the hierarchy transmits undiminished
         to the joints (it meets the task exactly, where the analytical law's
         ``N J_t^+ K_t e_t`` does not): in the exchange such a step made a 3 N sliding tip lose
         its contact for 18 ticks; with the smooth saturation it keeps it. Near an algorithmic
-        singularity (``R`` small: the task nearly dependent on the rows above) the target
-        shrinks and the velocity stays bounded. Inequality rows are not counted (none binds
-        in the exchange's tasks)."""
+        singularity (``R`` small: the task nearly dependent on the rows above) ``alpha``
+        shrinks and the velocity stays bounded; a task dependent on the rows above (``R``
+        below the rank tolerance relative to ``A_y``) keeps what the levels above do.
+        Inequality rows are not counted (none binds in the exchange's tasks)."""
         R = A_y @ P
         RRt = R @ R.T
         scale = float(np.trace(RRt))
-        if scale <= 1e-24:
-            return b * 0.0, P
-        R_pinv = R.T / float(RRt[0, 0]) if R.shape[0] == 1 else pinv(R, 1e-10 * math.sqrt(scale))
+        done = A_y @ y_acc
+        if scale <= RANK_TOL**2 * max(float(np.sum(A_y * A_y)), 1e-300):
+            return done, P, y_acc
+        R_pinv = R.T / float(RRt[0, 0]) if R.shape[0] == 1 else pinv(R, RANK_TOL * math.sqrt(scale))
+        du = R_pinv @ (b - done)
+        alpha = 1.0
         if task.max_rate is not None:
-            norm = float(np.linalg.norm(s * (R_pinv @ b)))
-            b = b / math.sqrt(1.0 + (norm / task.max_rate) ** 2)
-        return b, P - R_pinv @ R
+            norm = float(np.linalg.norm(s * du))
+            alpha = 1.0 / math.sqrt(1.0 + (norm / task.max_rate) ** 2) if task.max_rate > 0 else 0.0
+        return done + alpha * (b - done), P - R_pinv @ R, y_acc + alpha * du
 
     def _hard_rows(
         self, ctx: TaskContext, s: FloatArray

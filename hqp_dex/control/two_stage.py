@@ -318,6 +318,9 @@ class TwoStageController:
         self._touching[:] = 0
         self._joined[:] = np.where(self.in_grasp, 0.0, -np.inf)
         self.second.reset()
+        reset = getattr(self.supervisor, "reset", None)
+        if callable(reset):
+            reset()
         for i in self.others:
             fi = self.fingers[i]
             depth = min(self.config.approach_depth, fi.pad.rest_length)

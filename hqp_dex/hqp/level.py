@@ -157,13 +157,14 @@ class Level:
 
         For per-tick loops that build their levels from arrays of their own (a control
         tick, where the checks of the constructor would cost more than the solve): ``A``
-        ``(m, n)`` with ``b`` ``(m,)``, ``C`` ``(p, n)`` with ``lower``/``upper`` ``(p,)``, finite
-        except infinite bounds, ``lower <= upper``. Nothing is copied. Bad input here gives
+        ``(m, n)`` with ``b`` ``(m,)`` (``None``: zeros), ``C`` ``(p, n)`` with ``lower``/``upper``
+        ``(p,)`` (``None``: unbounded), finite except infinite bounds, ``lower <= upper``;
+        bounds without ``C`` are ignored. Nothing is copied. Bad input here gives
         wrong results or errors deep in a solver, not the constructor's clear ones: use the
         constructor anywhere else."""
         lv = cls.__new__(cls)
         lv.A = _empty_rows(n) if A is None else A
-        lv.b = _EMPTY if b is None else b
+        lv.b = np.zeros(lv.A.shape[0]) if b is None else b
         lv.C = _empty_rows(n) if C is None else C
         p = lv.C.shape[0]
         lv.lower = np.full(p, -np.inf) if lower is None else lower
