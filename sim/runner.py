@@ -303,10 +303,10 @@ def summarise_tasks(
         out[f"{prefix}joint_limit_margin_min_joint"] = robot.joint_names[
             int(np.argmin(margin.min(axis=0)))
         ]
-        dmin, palm = _distances(robot, q, record["object_pose_desired"], palm_surface)
-        out[f"{prefix}finger_distance_min_m"] = dmin
+        dist, palm = clearance_series(robot, q, record["object_pose_desired"], palm_surface)
+        out[f"{prefix}finger_distance_min_m"] = float(dist.min())
         if palm_surface is not None:
-            out[f"{prefix}palm_surface_F_max"] = palm
+            out[f"{prefix}palm_surface_F_max"] = float(palm.max())
     out.update(_time_to_fraction(record, phase1_end, fraction=1e-3))
     out.update(qdot_jumps(record))
     if "hard_violation" in record:
@@ -318,32 +318,35 @@ def summarise_tasks(
     return out
 
 
-def _distances(
+def clearance_series(
     robot: RobotModel,
     q: FloatArray,
     pose_d: FloatArray,
-    palm_surface: tuple[float, float] | None,
-) -> tuple[float, float]:
-    """Minimum fingertip distance [m] and maximum palm-surface ``F`` over the rows of ``q``."""
+    palm_surface: tuple[float, float] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Per row of ``q`` ``(n, nq)``: the smallest fingertip distance [m] and the largest
+    palm-surface ``F`` (eq. 32, the ellipse of semi-axes ``palm_surface`` around the pose
+    ``pose_d`` ``(n, 3)``; ``F <= 0`` outside it; NaN without ``palm_surface``), ``(n,)`` each."""
     data = robot.model.createData()
     d = robot.space.dim_p
     fids = [robot.frame_id(f) for f in robot.finger_frames]
     pids = [robot.frame_id(f) for f in robot.palm_frames]
-    dmin, fmax = math.inf, -math.inf
+    dist = np.full(q.shape[0], math.inf)
+    palm = np.full(q.shape[0], np.nan if palm_surface is None else -math.inf)
     axes = None if palm_surface is None else np.asarray(palm_surface, dtype=float)
-    for qk, pk in zip(q, pose_d, strict=True):
+    for k, (qk, pk) in enumerate(zip(q, pose_d, strict=True)):
         pin.framesForwardKinematics(robot.model, data, qk)
         pts = [data.oMf[f].translation[:d] for f in fids]
         for a in range(len(pts)):
             for b in range(a + 1, len(pts)):
-                dmin = min(dmin, float(np.linalg.norm(pts[a] - pts[b])))
+                dist[k] = min(dist[k], float(np.linalg.norm(pts[a] - pts[b])))
         if axes is not None:
             c, sn = math.cos(pk[2]), math.sin(pk[2])
             for f in pids:
                 r = data.oMf[f].translation[:d] - pk[:2]
                 loc = np.array([c * r[0] + sn * r[1], -sn * r[0] + c * r[1]]) / axes
-                fmax = max(fmax, 1.0 - float(loc @ loc))
-    return dmin, fmax
+                palm[k] = max(palm[k], 1.0 - float(loc @ loc))
+    return dist, palm
 
 
 def _time_to_fraction(record: RunRecord, phase1_end: float, fraction: float) -> dict[str, float]:

@@ -44,6 +44,7 @@ if str(ROOT) not in sys.path:
 
 from problems.exchange import CONTROLLERS, load_exchange, run_exchange  # noqa: E402
 from sim.record import RunRecord  # noqa: E402
+from sim.runner import clearance_series  # noqa: E402
 
 LABELS = {
     "projection": "projection (eq. 17 + supervisor, rho)",
@@ -106,75 +107,44 @@ def metrics(summary: dict[str, Any], times: dict[str, np.ndarray]) -> list[tuple
     ]
 
 
-def _time_mask(r: RunRecord) -> np.ndarray:
-    return np.asarray(r["t"])
+def _style(name: str, **kw: Any) -> dict[str, Any]:
+    """Line style of a controller's curves (``label`` included unless given)."""
+    return {
+        "color": COLORS.get(name),
+        "ls": STYLES.get(name, "-"),
+        "label": LABELS.get(name, name),
+    } | kw
+
+
+def _finish(fig: Any, axes: Any, path: Path, *, log: bool = False) -> None:
+    """Common axes dressing, the legend on the first axes, and the file."""
+    for ax in np.atleast_1d(axes):
+        ax.set_xlabel("t [s]")
+        ax.grid(True, which="both" if log else "major", alpha=0.3)
+    np.atleast_1d(axes)[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def plot_residuals(runs: dict[str, RunRecord], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharex=True)
-    for name, r in runs.items():
-        t = _time_mask(r)
-        for ax, key in zip(axes, ("eps_f", "eps_m"), strict=True):
-            ax.semilogy(
-                t,
-                r[key],
-                color=COLORS.get(name),
-                ls=STYLES.get(name, "-"),
-                label=LABELS.get(name, name),
-            )
     for ax, key in zip(axes, ("eps_f", "eps_m"), strict=True):
+        for name, r in runs.items():
+            ax.semilogy(r["t"], r[key], **_style(name))
         ax.set_title(f"{key} (eqs. 25-28)")
-        ax.set_xlabel("t [s]")
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(fig, axes, path, log=True)
 
 
 def plot_manipulability(runs: dict[str, RunRecord], w_bar: float, path: Path) -> None:
-    first = next(iter(runs.values()))
-    N = first["manipulability"].shape[1]
+    N = next(iter(runs.values()))["manipulability"].shape[1]
     fig, axes = plt.subplots(1, N, figsize=(3.2 * N, 3.4), sharey=True, squeeze=False)
-    axes = axes[0]
-    for name, r in runs.items():
-        for i in range(N):
-            axes[i].plot(
-                r["t"],
-                r["manipulability"][:, i],
-                color=COLORS.get(name),
-                ls=STYLES.get(name, "-"),
-                label=name,
-            )
-    for i in range(N):
-        axes[i].axhline(w_bar, color="k", ls="--", lw=0.8)
-        axes[i].set_title(f"w_{i + 1} (eq. 29)")
-        axes[i].set_xlabel("t [s]")
-        axes[i].grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _margins(r: RunRecord, lo: float, hi: float, robot: Any) -> tuple[np.ndarray, np.ndarray]:
-    import pinocchio as pin
-
-    q = np.asarray(r["q_d"])
-    jm = np.minimum(q - lo, hi - q).min(axis=1)
-    data = robot.model.createData()
-    fids = [robot.frame_id(f) for f in robot.finger_frames]
-    d = robot.space.dim_p
-    dist = np.empty(q.shape[0])
-    for k, qk in enumerate(q):
-        pin.framesForwardKinematics(robot.model, data, qk)
-        pts = [data.oMf[f].translation[:d] for f in fids]
-        dist[k] = min(
-            float(np.linalg.norm(pts[a] - pts[b]))
-            for a in range(len(pts))
-            for b in range(a + 1, len(pts))
-        )
-    return jm, dist
+    for i, ax in enumerate(axes[0]):
+        for name, r in runs.items():
+            ax.plot(r["t"], r["manipulability"][:, i], **_style(name, label=name))
+        ax.axhline(w_bar, color="k", ls="--", lw=0.8)
+        ax.set_title(f"w_{i + 1} (eq. 29)")
+    _finish(fig, axes[0], path)
 
 
 def plot_margins(runs: dict[str, RunRecord], sc: Any, path: Path) -> None:
@@ -182,26 +152,15 @@ def plot_margins(runs: dict[str, RunRecord], sc: Any, path: Path) -> None:
     d_s = float(sc.data.values["tasks"]["collision_distance"])
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharex=True)
     for name, r in runs.items():
-        jm, dist = _margins(r, lo, hi, sc.robot)
-        axes[0].plot(
-            r["t"],
-            np.degrees(jm),
-            color=COLORS.get(name),
-            ls=STYLES.get(name, "-"),
-            label=LABELS.get(name, name),
-        )
-        axes[1].plot(r["t"], dist, color=COLORS.get(name), ls=STYLES.get(name, "-"))
+        q = np.asarray(r["q_d"])
+        dist, _ = clearance_series(sc.robot, q, np.asarray(r["object_pose_desired"]))
+        axes[0].plot(r["t"], np.degrees(np.minimum(q - lo, hi - q).min(axis=1)), **_style(name))
+        axes[1].plot(r["t"], dist, **_style(name))
     axes[0].axhline(0.0, color="k", ls="--", lw=0.8)
     axes[0].set_title("joint-limit margin min of q_d [deg] (safe range of eq. 33)")
     axes[1].axhline(d_s, color="k", ls="--", lw=0.8)
     axes[1].set_title("fingertip distance min of q_d [m] (d_s dashed)")
-    for ax in axes:
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(fig, axes, path)
 
 
 def plot_errors(runs: dict[str, RunRecord], path: Path) -> None:
@@ -209,25 +168,13 @@ def plot_errors(runs: dict[str, RunRecord], path: Path) -> None:
     for name, r in runs.items():
         pose, pose_d = np.asarray(r["object_pose"]), np.asarray(r["object_pose_desired"])
         e = np.linalg.norm(pose[:, :2] - pose_d[:, :2], axis=1)
-        axes[0].plot(
-            r["t"],
-            1e3 * e,
-            color=COLORS.get(name),
-            ls=STYLES.get(name, "-"),
-            label=LABELS.get(name, name),
-        )
+        axes[0].plot(r["t"], 1e3 * e, **_style(name))
         f = np.abs(np.asarray(r["force_normal"]) - np.asarray(r["force_desired"]))
         f = np.where(np.asarray(r["in_grasp"]), f, 0.0).max(axis=1)
-        axes[1].plot(r["t"], f, color=COLORS.get(name), ls=STYLES.get(name, "-"), lw=0.8)
+        axes[1].plot(r["t"], f, **_style(name, lw=0.8))
     axes[0].set_title("object position error [mm]")
     axes[1].set_title("largest normal-force error of the tips in the grasp [N]")
-    for ax in axes:
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(fig, axes, path)
 
 
 def plot_qdot(runs: dict[str, RunRecord], summaries: dict[str, Any], path: Path) -> None:
@@ -235,25 +182,13 @@ def plot_qdot(runs: dict[str, RunRecord], summaries: dict[str, Any], path: Path)
     for name, r in runs.items():
         qd = np.asarray(r["qdot_command"])
         jump = np.r_[0.0, np.linalg.norm(np.diff(qd, axis=0), axis=1)]
-        ax.semilogy(
-            r["t"],
-            np.maximum(jump, 1e-9),
-            color=COLORS.get(name),
-            ls=STYLES.get(name, "-"),
-            lw=0.7,
-            label=LABELS.get(name, name),
-        )
+        ax.semilogy(r["t"], np.maximum(jump, 1e-9), **_style(name, lw=0.7))
         for j in summaries[name]["qdot_jumps"]:
             ax.plot(j["t"], j["jump"], "o", color=COLORS.get(name), ms=5)
     ax.set_title(
         "||q_dot(k+1) - q_dot(k)|| of the commanded joint velocity [rad/s]; dots: switches"
     )
-    ax.set_xlabel("t [s]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(fig, ax, path, log=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -268,7 +268,6 @@ class TwoStageController:
         self._dt = 1e-3
         self._w = np.zeros(self.N)
         self._touching = np.zeros(self.N, dtype=np.int64)
-        self._first_stage_time = 0.0
         self._joined = np.full(self.N, -np.inf)
         self._f_transfer_start = self.nominal.copy()
         self._ft_transfer_start = np.zeros(self.N)
@@ -392,7 +391,7 @@ class TwoStageController:
             events += sup_tick.events
         else:
             qtd = main
-        self._first_stage_time = time.perf_counter() - t0
+        first_stage_time = time.perf_counter() - t0
         for i, f in enumerate(self.fingers):
             self._w[i] = manipulability(self.robot, f.frame)[0]
         self.clik.integrate(qtd, dt)
@@ -424,7 +423,7 @@ class TwoStageController:
             manipulability=self._w,
             supervisor=sup_tick,
             events=events,
-            first_stage_time=self._first_stage_time,
+            first_stage_time=first_stage_time,
         )
         return tau, info
 
