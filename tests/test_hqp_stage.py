@@ -14,6 +14,7 @@ from fd import central_diff
 
 from hqp_dex.constraints import JointLimits, WeightedCostSum
 from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
+from hqp_dex.control.supervisor import MainTask
 from hqp_dex.exceptions import ScenarioError, SolverError
 from hqp_dex.hqp import HierarchicalSolver, Level
 from hqp_dex.tasks import JointPosition, TaskContext
@@ -60,7 +61,7 @@ def test_a_joint_driven_beyond_its_limit_stops_exactly_there_and_the_other_task_
     for k in range(round(4.0 / DT)):
         t = k * DT
         A.desired[0] = math.radians(100 + 25 * math.sin(2 * math.pi * t / 4))
-        tick = stage.step(t, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+        tick = stage.step(t, _ctx(robot, q), MainTask(np.zeros((0, 4)), np.zeros(4)))
         q = q + DT * tick.qdot
         qs.append(q.copy())
     qs = np.array(qs)
@@ -92,7 +93,7 @@ def _switch_run(transition: str) -> tuple[float, float, HQPStage]:
         if k == 250:
             C.on = True
             C.desired[0] = q[0]
-        tick = stage.step(t, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+        tick = stage.step(t, _ctx(robot, q), MainTask(np.zeros((0, 4)), np.zeros(4)))
         if prev is not None:
             jump = float(np.linalg.norm(tick.qdot - prev))
             if k in (250, 251):
@@ -126,8 +127,8 @@ def test_strict_priority_holds_during_a_transition():
     for k in range(300):
         if k == 50:
             C.on = True
-        stage.step(k * DT, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
-        q = q + DT * stage.last_solution.x * 1.0  # unweighted: q~_dot = y
+        tick = stage.step(k * DT, _ctx(robot, q), MainTask(np.zeros((0, 4)), np.zeros(4)))
+        q = q + DT * tick.qdot
         assert q[0] <= LIMIT + 1e-9
 
 
@@ -143,7 +144,7 @@ def test_an_unsatisfiable_hard_level_gives_the_least_violation_command_and_is_lo
     q = np.array([LIMIT + 0.3, 0.1, 0.1, 0.1])
     ticks = []
     for k in range(5):
-        tick = stage.step(k * DT, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+        tick = stage.step(k * DT, _ctx(robot, q), MainTask(np.zeros((0, 4)), np.zeros(4)))
         ticks.append(tick)
         q = q + DT * tick.qdot
     assert all(np.all(np.isfinite(tk.qdot)) for tk in ticks)
@@ -165,7 +166,7 @@ def test_a_solver_failure_falls_back_to_the_main_task_command(monkeypatch):
 
     monkeypatch.setattr(HierarchicalSolver, "solve", boom)
     main = np.array([0.1, 0.0, 0.0, 0.0])
-    tick = stage.step(0.0, _ctx(robot, np.zeros(4)), np.zeros((0, 4)), main)
+    tick = stage.step(0.0, _ctx(robot, np.zeros(4)), MainTask(np.zeros((0, 4)), main))
     np.testing.assert_array_equal(tick.qdot, main)
     assert math.isnan(tick.extras["hard_violation"])
     # the task enters at t = 0: the transition's x^ fails first (that tick would blend as
@@ -281,7 +282,8 @@ def test_hqp_completes_the_exchange_with_no_hard_level_violation(runs, exchange)
     assert r["in_contact"][-1, 2] and r["in_contact"][-1, 3]
     assert not s["object_dropped"] and s["contacts_lost"] == 0
     assert s["object_position_error_final_m"] < 5e-3
-    assert hi > lo
+    # the references themselves, tick by tick, against the safe range (not the summary)
+    assert r["q_d"].min() >= lo - 1e-6 and r["q_d"].max() <= hi + 1e-6
 
 
 def test_hqp_reduces_the_residuals_at_least_as_much_as_the_projection_law(runs):
@@ -352,7 +354,7 @@ def test_chart_domain_rows_keep_a_passive_joint_inside_its_chart():
     for k in range(400):
         robot.update(q)
         ctx = TaskContext.build(robot, q, eta, (finger,), (0,), np.zeros(2), np.eye(2))
-        tick = stage.step(k * DT, ctx, np.zeros((0, 6)), np.zeros(6))
+        tick = stage.step(k * DT, ctx, MainTask(np.zeros((0, 6)), np.zeros(6)))
         q = q + DT * tick.qdot[:4]
         eta[0, 0] += DT * tick.qdot[4]
         assert eta[0, 0] <= math.pi / 2 - 1e-3 + 1e-9
@@ -380,7 +382,7 @@ def test_the_palm_row_keeps_the_palm_outside_the_surface_S():
         robot.update(q)
         ctx = TaskContext.build(robot, q, np.zeros((1, 2)), (), (), centre, np.eye(2))
         F_max = max(F_max, palm.value(ctx))
-        tick = stage.step(k * DT, ctx, np.zeros((0, 4)), np.zeros(4))
+        tick = stage.step(k * DT, ctx, MainTask(np.zeros((0, 4)), np.zeros(4)))
         q = q + DT * tick.qdot
     assert F_max <= 1e-6
     assert F_max > -1e-2  # it was driven onto S
@@ -429,10 +431,10 @@ def test_reset_starts_a_new_run():
     stage = _stage([A], robot)
     q = np.zeros(4)
     for k in range(100):
-        stage.step(5.0 + k * DT, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+        stage.step(5.0 + k * DT, _ctx(robot, q), MainTask(np.zeros((0, 4)), np.zeros(4)))
     assert stage.events and stage.statistics()["levels"]["A"]["solves"] == 100
     stage.reset()
     assert not stage.events and stage.statistics()["levels"] == {}
-    tick = stage.step(0.0, _ctx(robot, q), np.zeros((0, 4)), np.zeros(4))
+    tick = stage.step(0.0, _ctx(robot, q), MainTask(np.zeros((0, 4)), np.zeros(4)))
     assert tick.rho[0] == 0.0  # A enters again, from the start of its transition
     assert [e.kind for e in stage.events] == ["inserted"]

@@ -11,7 +11,7 @@ import pytest
 from conftest import one_finger_gripper
 
 from hqp_dex.constraints import JointLimits, WeightedCostSum
-from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
+from hqp_dex.control.supervisor import MainTask, Supervisor, SupervisorConfig
 from hqp_dex.robots import FingerSpec, GripperSpec, build_planar_grippers
 from hqp_dex.tasks import JointPosition, TaskContext
 
@@ -35,7 +35,7 @@ def _run(mu: float = 20.0, T: float = 6.0):
         A.desired[0] = math.radians(100 + 25 * math.sin(2 * math.pi * t / 4))
         robot.update(q)
         ctx = TaskContext.build(robot, q, np.zeros((1, 2)), (), (), np.zeros(2), np.eye(2))
-        tick = sup.step(t, ctx, np.zeros((0, 4)), np.zeros(4))
+        tick = sup.step(t, ctx, MainTask(np.zeros((0, 4)), np.zeros(4)))
         ticks.append(tick)
         qdots.append(tick.qdot.copy())
         q = q + dt * tick.qdot

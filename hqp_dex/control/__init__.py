@@ -7,7 +7,7 @@ from hqp_dex.control.clik import ClikTerms, ClosedLoopIK, pose_error
 from hqp_dex.control.force_planner import HoldingForcePlan, plan_holding_forces
 from hqp_dex.control.force_position import ForcePositionGains, ParallelForcePosition
 from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
-from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
+from hqp_dex.control.supervisor import MainTask, Supervisor, SupervisorConfig
 from hqp_dex.control.two_stage import (
     ControllerConfig,
     SecondaryResolver,
@@ -23,6 +23,7 @@ __all__ = [
     "HQPStage",
     "HQPStageConfig",
     "HoldingForcePlan",
+    "MainTask",
     "ParallelForcePosition",
     "SecondaryResolver",
     "Supervisor",

@@ -64,6 +64,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -72,14 +73,14 @@ from hqp_dex.constraints.collision import FingerCollision
 from hqp_dex.constraints.cost import WeightedCostSum
 from hqp_dex.constraints.joint_limits import JointLimits
 from hqp_dex.control.redundancy import null_projector
-from hqp_dex.control.supervisor import SupervisorTick, TaskEvent
+from hqp_dex.control.supervisor import MainTask, SupervisorTick, TaskEvent
 from hqp_dex.exceptions import SolverError
 from hqp_dex.hqp import HierarchicalSolver, HierarchySolution, Level
 from hqp_dex.hqp.laws import pinv
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.tasks.manipulability import Manipulability
 from hqp_dex.tasks.palm_distance import PalmDistance
-from hqp_dex.tasks.task import Task, TaskContext, TaskValue
+from hqp_dex.tasks.task import Task, TaskContext
 
 FloatArray = NDArray[np.float64]
 
@@ -188,6 +189,17 @@ class _Rows:
     b: FloatArray
 
 
+class _Hard(NamedTuple):
+    """The hard level of a tick (in ``y``) and what was evaluated on the way."""
+
+    C: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    beyond: tuple[FloatArray, FloatArray, FloatArray] | None  # its own level, just below
+    cost: float  # C_Sigma of eq. (19), logged for comparison (never in the command)
+    palm_F: FloatArray  # F of eq. (32) per task index (NaN for the other tasks)
+
+
 @dataclass
 class _Stats:
     levels: dict[str, LevelStats] = field(default_factory=dict)
@@ -249,9 +261,6 @@ class HQPStage:
         self._eye: dict[int, FloatArray] = {}
         self._v_lo: dict[int, FloatArray] = {}
         self._bounded_cache: dict[int, bool] = {}
-        self._beyond: tuple[FloatArray, FloatArray, FloatArray] | None = None
-        self._palm_F = np.full(len(self.tasks), np.nan)
-        self._cost = math.nan
         jl_w = [w for c, w in zip(cost.costs, cost.weights, strict=True) if c is self.joint_limits]
         ca_w = [w for c, w in zip(cost.costs, cost.weights, strict=True) if c is self.collision]
         self._w_jl = float(jl_w[0]) if jl_w else 0.0
@@ -301,32 +310,15 @@ class HQPStage:
         for sv in self._solvers.values():
             sv.reset()
 
-    def step(
-        self,
-        t: float,
-        ctx: TaskContext,
-        J_main: FloatArray,
-        main: FloatArray,
-        w_inv: FloatArray | None = None,
-        *,
-        closure_rows: int | None = None,
-        free_tips: Sequence[int] = (),
-        N_main: FloatArray | None = None,
-    ) -> SupervisorTick:
+    def step(self, t: float, ctx: TaskContext, main: MainTask) -> SupervisorTick:
         """One tick: build the hierarchy at ``ctx`` and solve it.
 
         Args:
             t: Time [s].
             ctx: The references ``(q_d, eta_d)`` of the grasp (``ctx.robot`` updated there).
-            J_main: ``[J~; J_a]``: the grasp closure of eq. (15) (``closure_rows`` rows), then
-                ``dim_p`` position rows per free tip, ``(r, n)``.
-            main: The analytical main-task velocity (eq. 15 and the free tips' motion in its
-                null space), ``(n,)``: its image under ``J_main`` gives the targets.
-            w_inv: Diagonal of ``W^-1`` (``None``: unweighted).
-            closure_rows: Rows of ``J_main`` that are the closure (default: all).
-            free_tips: Indices of the free tips whose rows follow, in order.
-            N_main: The weighted null-space projector of ``J_main``, ``(n, n)``, when the
-                caller has it (computed here otherwise, when a task needs it).
+            main: The main task: the image of its velocity under its rows gives the targets
+                of the closure and free-tip levels; its ``N`` (computed here otherwise, when
+                a task needs it) and velocity start the rate bounds of the tasks below.
 
         Returns:
             The tick, as the supervisor's: ``qdot`` ``(n,)``, per task its activation
@@ -336,35 +328,35 @@ class HQPStage:
         cfg = self.config
         robot = ctx.robot
         n = ctx.n
+        J_main, velocity, w_inv = main.J, main.velocity, main.w_inv
         s = np.ones(n) if w_inv is None else np.sqrt(w_inv)
         events: list[TaskEvent] = []
-        cr = J_main.shape[0] if closure_rows is None else int(closure_rows)
+        cr = J_main.shape[0] if main.closure_rows is None else int(main.closure_rows)
         d = robot.space.dim_p
         present: set[str] = set()
 
         # ---- 1. hard level (in y = W^(1/2) q~_dot: q~_dot = s * y)
-        C_h, lo_h, up_h = self._hard_rows(ctx, s)
+        hard = self._hard_rows(ctx, s)
         # ---- 2. main task
-        closure = _Rows(CLOSURE, J_main[:cr] * s, J_main[:cr] @ main)
+        closure = _Rows(CLOSURE, J_main[:cr] * s, J_main[:cr] @ velocity)
         free: list[_Rows] = []
-        for k, i in enumerate(free_tips):
+        for k, i in enumerate(main.free_tips):
             rows = slice(cr + k * d, cr + (k + 1) * d)
             key = f"free f{i + 1}"
             present.add(key)
-            free.append(_Rows(key, J_main[rows] * s, J_main[rows] @ main))
+            free.append(_Rows(key, J_main[rows] * s, J_main[rows] @ velocity))
         # ---- 3. secondary tasks
-        values: list[TaskValue | None] = [None] * len(self.tasks)
         sigma = np.full(len(self.tasks), np.nan)
         rho = np.zeros(len(self.tasks))
         in_stack = np.zeros(len(self.tasks), dtype=bool)
-        secondary: list[list[_Rows]] = []
+        secondary: list[_Rows] = []  # one level each, in the paper's order
         P: FloatArray | None = None  # projector onto what the levels above leave free (y)
-        y_acc = main / s  # what they command (y): eq. (15) and the free tips, least W-norm
+        y_acc = velocity / s  # what they command (y): eq. (15) and the free tips, least W-norm
         for k in self._equality:
             task = self.tasks[k]
             if not task.applicable(ctx):
                 continue
-            v = values[k] = task.compute(ctx)
+            v = task.compute(ctx)
             sigma[k] = v.sigma[0]
             present.add(task.name)
             in_stack[k] = True
@@ -372,10 +364,10 @@ class HQPStage:
             b = task.gain * task.error(v)
             if self._bound_rates:
                 if P is None:
-                    N = null_projector(J_main, n, w_inv) if N_main is None else N_main
+                    N = null_projector(J_main, n, w_inv) if main.N is None else main.N
                     P = N * (s[None, :] / s[:, None])  # S^-1 N_W S, S = W^(-1/2)
                 b, P, y_acc = self._bounded_target(task, A_y, b, P, y_acc, s)
-            secondary.append([_Rows(task.name, A_y, b)])
+            secondary.append(_Rows(task.name, A_y, b))
         C_m, lo_m = [], []
         for k in self._manip:
             task = self.tasks[k]
@@ -390,14 +382,14 @@ class HQPStage:
         for k in self._palms:
             in_stack[k] = True
             rho[k] = 1.0
-            sigma[k] = max(self._palm_F[k], 0.0)
+            sigma[k] = max(hard.palm_F[k], 0.0)
         # ---- activations
         for key in list(self._since):
             if key not in present:
                 del self._since[key]
                 if any(key == tk.name for tk in self.tasks):
                     events.append(TaskEvent(t, key, "removed", "no longer applicable"))
-        groups = [*free, *(g for lv in secondary for g in lv)]
+        groups = [*free, *secondary]
         h = {g.key: self._activation(g.key, t) for g in groups}
         for k in self._equality:
             if in_stack[k]:
@@ -408,21 +400,20 @@ class HQPStage:
 
         def levels(skip: bool) -> list[Level]:
             out = []
-            if C_h.shape[0]:
-                out.append(Level.unchecked(n, C=C_h, lower=lo_h, upper=up_h, name=HARD))
-            if self._beyond is not None:
-                Cb, lb, ub = self._beyond
+            out.append(Level.unchecked(n, C=hard.C, lower=hard.lower, upper=hard.upper, name=HARD))
+            if hard.beyond is not None:
+                Cb, lb, ub = hard.beyond
                 out.append(Level.unchecked(n, C=Cb, lower=lb, upper=ub, name=BEYOND))
             if closure.A.shape[0]:
                 out.append(Level.unchecked(n, A=closure.A, b=closure.b, name=CLOSURE))
-            for lv, name in [(free, FREE), *((lv, lv[0].key) for lv in secondary)]:
-                rows = [g for g in lv if not (skip and h[g.key] < _ACTIVE)]
-                if len(rows) == 1:
-                    out.append(Level.unchecked(n, A=rows[0].A, b=rows[0].b, name=name))
-                elif rows:
-                    A = np.vstack([g.A for g in rows])
-                    b = np.concatenate([g.b for g in rows])
-                    out.append(Level.unchecked(n, A=A, b=b, name=name))
+            rows = [g for g in free if not (skip and h[g.key] < _ACTIVE)]
+            if rows:  # the free tips' rows make one level
+                A = np.vstack([g.A for g in rows])
+                b = np.concatenate([g.b for g in rows])
+                out.append(Level.unchecked(n, A=A, b=b, name=FREE))
+            for g in secondary:
+                if not (skip and h[g.key] < _ACTIVE):
+                    out.append(Level.unchecked(n, A=g.A, b=g.b, name=g.key))
             if C_m:
                 out.append(
                     Level.unchecked(n, C=np.vstack(C_m), lower=np.array(lo_m), name=MANIPULABILITY)
@@ -459,7 +450,7 @@ class HQPStage:
             qdot = s * sol.x
             violation = self._record(sol, t, events)
         else:
-            qdot = main.copy()
+            qdot = velocity.copy()
             violation = math.nan
         self.last_solution = sol
         self.events += events
@@ -468,7 +459,7 @@ class HQPStage:
             rho=rho,
             in_stack=in_stack,
             sigma=[sigma[k : k + 1] for k in range(len(self.tasks))],
-            C=self._cost,
+            C=hard.cost,
             C_predicted=math.nan,
             events=events,
             extras={"hard_violation": violation},
@@ -519,10 +510,9 @@ class HQPStage:
             alpha = 1.0 / math.sqrt(1.0 + (norm / task.max_rate) ** 2) if task.max_rate > 0 else 0.0
         return done + alpha * (b - done), P - R_pinv @ R, y_acc + alpha * du
 
-    def _hard_rows(
-        self, ctx: TaskContext, s: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Rows, lower and upper bounds of the hard level in ``y``."""
+    def _hard_rows(self, ctx: TaskContext, s: FloatArray) -> _Hard:
+        """The hard level in ``y``, the limits beyond reach, ``C_Sigma`` and the palms'
+        ``F``."""
         cfg = self.config
         robot = ctx.robot
         n, nq = ctx.n, robot.nq
@@ -572,11 +562,10 @@ class HQPStage:
         lows = [lo_b / s]
         ups = [up_b / s]
         bad = np.flatnonzero(lo_b > up_b)
+        beyond = None
         if bad.size:  # a limit beyond reach within the velocity bound: a level of its own
             lows[0][bad], ups[0][bad] = v_lo[bad] / s[bad], v_up[bad] / s[bad]
-            self._beyond = (eye[bad], l_lo[bad] / s[bad], l_up[bad] / s[bad])
-        else:
-            self._beyond = None
+            beyond = (eye[bad], l_lo[bad] / s[bad], l_up[bad] / s[bad])
         # C_Sigma of eq. (19), logged for comparison (never used in the command)
         C = 0.0
         if jl is not None and (float(qq.min()) <= jl.lower or float(qq.max()) > jl.upper):
@@ -593,20 +582,20 @@ class HQPStage:
                 ups.append(np.full(dist.size, np.inf))
                 near = dist[dist <= col.d_s]
                 C += self._w_ca * float(np.sum(col.k * (col.d_s - near) / near**2))
-        self._cost = C
         # palms outside the surface S of eq. (32): F + T F_dot <= 0, damped
         # (rows only within palm_margin of S: farther, no tick can reach it)
+        palm_F = np.full(len(self.tasks), np.nan)
         for k in self._palms:
             task = self.tasks[k]
             assert isinstance(task, PalmDistance)
             F = task.value(ctx)
-            self._palm_F[k] = F
+            palm_F[k] = F
             if F + cfg.palm_margin > 0.0:
                 F, row = task.implicit_row(ctx)
                 rows.append((row * s)[None, :])
                 lows.append(np.array([-np.inf]))
                 ups.append(np.array([-cfg.distance_gain * F / T]))
-        return np.vstack(rows), np.concatenate(lows), np.concatenate(ups)
+        return _Hard(np.vstack(rows), np.concatenate(lows), np.concatenate(ups), beyond, C, palm_F)
 
     def _bounded(self, surface: object) -> bool:
         """Whether a surface's chart has a finite bound (cached per surface)."""

@@ -46,7 +46,7 @@ from hqp_dex.tasks.task import Task, TaskContext
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Supervisor", "SupervisorConfig", "SupervisorTick", "TaskEvent"]
+__all__ = ["MainTask", "Supervisor", "SupervisorConfig", "SupervisorTick", "TaskEvent"]
 
 
 @dataclass(frozen=True)
@@ -139,6 +139,33 @@ class SupervisorTick:
     extras: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class MainTask:
+    """The main task of eq. (15) at one tick, as a resolver of the secondary tasks sees it.
+
+    Attributes:
+        J: ``[J~; J_a]``: the grasp closure (``closure_rows`` rows), then ``dim_p`` position
+            rows per free tip, ``(r, n)`` (``r = 0`` without a grasp).
+        velocity: The analytical main-task velocity ``J~^+ G^T (v~_od + K_o e~_o)`` plus the
+            free tips' motion in its null space, ``(n,)``.
+        w_inv: Diagonal of ``W^-1`` of the weighted pseudo-inverses (``None``: unweighted).
+        closure_rows: Rows of ``J`` that are the closure (``None``: all).
+        free_tips: Indices of the free tips whose rows follow, in order.
+        N: The weighted null-space projector of ``J``, ``(n, n)``, when the caller has it.
+
+    The analytical law keeps ``J`` as one block and needs only ``J``, ``velocity`` and
+    ``w_inv``; the hierarchy of :class:`hqp_dex.control.hqp_stage.HQPStage` makes levels of
+    the closure and the free tips' rows.
+    """
+
+    J: FloatArray
+    velocity: FloatArray
+    w_inv: FloatArray | None = None
+    closure_rows: int | None = None
+    free_tips: tuple[int, ...] = ()
+    N: FloatArray | None = None
+
+
 class Supervisor:
     """Three-layer supervisor over an ordered list of tasks (highest priority first).
 
@@ -189,26 +216,9 @@ class Supervisor:
         self.events.append(ev)
         return ev
 
-    def step(
-        self,
-        t: float,
-        ctx: TaskContext,
-        J_main: FloatArray,
-        main: FloatArray,
-        w_inv: FloatArray | None = None,
-        *,
-        closure_rows: int | None = None,
-        free_tips: Sequence[int] = (),
-        N_main: FloatArray | None = None,
-    ) -> SupervisorTick:
-        """One tick: stack resolution, then the removal and insertion layers.
-
-        ``w_inv`` is the diagonal of ``W^-1`` of the weighted pseudo-inverses (``None``:
-        unweighted), the same as the main task's. ``closure_rows`` and ``free_tips`` (how
-        ``J_main`` splits into the grasp closure and the free tips' rows) and ``N_main`` (its
-        null-space projector) are not needed here, where the law keeps ``J_main`` as one
-        block; they are accepted so that the resolvers are interchangeable (see
-        :class:`hqp_dex.control.hqp_stage.HQPStage`)."""
+    def step(self, t: float, ctx: TaskContext, main: MainTask) -> SupervisorTick:
+        """One tick: stack resolution, then the removal and insertion layers."""
+        J_main, main_velocity, w_inv = main.J, main.velocity, main.w_inv
         cfg = self.config
         n = ctx.n
         nq = ctx.robot.nq
@@ -236,7 +246,7 @@ class Supervisor:
                 for k, (task, v) in enumerate(zip(self.tasks, values, strict=True))
                 if v is not None
             ]
-            qdot, contrib, _ = complete_law(J_main, main, terms, grad, cfg.k_grad, w_inv)
+            qdot, contrib, _ = complete_law(J_main, main_velocity, terms, grad, cfg.k_grad, w_inv)
             fading = sum(
                 (c for c, tm in zip(contrib, terms, strict=True) if not tm.in_stack), np.zeros(n)
             )

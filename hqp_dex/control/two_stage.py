@@ -46,7 +46,7 @@ from hqp_dex.contact import ExtendedFinger, GraspKinematics, GraspState
 from hqp_dex.control.clik import ClosedLoopIK
 from hqp_dex.control.force_planner import plan_holding_forces
 from hqp_dex.control.force_position import ForcePositionGains, ParallelForcePosition
-from hqp_dex.control.supervisor import SupervisorTick, TaskEvent
+from hqp_dex.control.supervisor import MainTask, SupervisorTick, TaskEvent
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.tasks.manipulability import manipulability
 from hqp_dex.tasks.task import Task, TaskContext
@@ -171,18 +171,7 @@ class SecondaryResolver(Protocol):
     tasks: tuple[Task, ...]
     events: list[TaskEvent]
 
-    def step(
-        self,
-        t: float,
-        ctx: TaskContext,
-        J_main: FloatArray,
-        main: FloatArray,
-        w_inv: FloatArray | None = None,
-        *,
-        closure_rows: int | None = None,
-        free_tips: Sequence[int] = (),
-        N_main: FloatArray | None = None,
-    ) -> SupervisorTick: ...
+    def step(self, t: float, ctx: TaskContext, main: MainTask) -> SupervisorTick: ...
 
 
 class TwoStageController:
@@ -359,7 +348,8 @@ class TwoStageController:
         t0 = time.perf_counter()
         terms = self.clik.terms(self.p_d, self.R_d, self.v_od)
         self._update_geometry(terms.kinematics)
-        free_term, J_free = self._free_motion(terms.main, terms.N_o)
+        free = self._free_tips()
+        free_term, J_free = self._free_motion(terms.main, terms.N_o, free)
         main = terms.main + free_term
         sup_tick = None
         if self.supervisor is not None:
@@ -377,16 +367,15 @@ class TwoStageController:
             )
             J_main = np.vstack([terms.J_tilde, J_free]) if J_free.shape[0] else terms.J_tilde
             w_inv = self.clik.inverse_weights(ctx.n)
-            sup_tick = self.supervisor.step(
-                t,
-                ctx,
+            main_task = MainTask(
                 J_main,
                 main,
                 w_inv,
                 closure_rows=terms.J_tilde.shape[0],
-                free_tips=self._free_tips(),
-                N_main=None if J_free.shape[0] else terms.N_o,
+                free_tips=tuple(free),
+                N=None if free else terms.N_o,
             )
+            sup_tick = self.supervisor.step(t, ctx, main_task)
             qtd = sup_tick.qdot
             events += sup_tick.events
         else:
@@ -570,7 +559,9 @@ class TwoStageController:
         """Tips moving freely (approach or retreat), in index order."""
         return [i for i in range(self.N) if self.mode[i] in ("approach", "retreat")]
 
-    def _free_motion(self, main: FloatArray, N_o: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _free_motion(
+        self, main: FloatArray, N_o: FloatArray, free: Sequence[int]
+    ) -> tuple[FloatArray, FloatArray]:
         """``N_o sigma`` moving the free tips' references towards their targets (approach to
         the contact points, or retreat), and the free tips' position Jacobians ``J_a``.
 
@@ -579,7 +570,6 @@ class TwoStageController:
         the velocity of the null space of eq. (15) that best realises it.
         """
         n = N_o.shape[0]
-        free = self._free_tips()
         d = self.space.dim_p
         if not free:
             return np.zeros(n), np.zeros((0, n))
