@@ -73,7 +73,7 @@ from hqp_dex.constraints.collision import FingerCollision
 from hqp_dex.constraints.cost import WeightedCostSum
 from hqp_dex.constraints.joint_limits import JointLimits
 from hqp_dex.control.redundancy import null_projector
-from hqp_dex.control.supervisor import MainTask, SupervisorTick, TaskEvent
+from hqp_dex.control.supervisor import MainTask, SupervisorTick, TaskEvent, unique_tasks
 from hqp_dex.exceptions import SolverError
 from hqp_dex.hqp import HierarchicalSolver, HierarchySolution, Level
 from hqp_dex.hqp.laws import pinv
@@ -234,10 +234,7 @@ class HQPStage:
         *,
         sizes: Sequence[int] | None = None,
     ) -> None:
-        names = [t.name for t in tasks]
-        if len(set(names)) != len(names):
-            raise ValueError(f"task names should be unique but got {names}")
-        self.tasks = tuple(tasks)
+        self.tasks = unique_tasks(tasks)
         self.cost = cost
         self.config = config
         self.robot = robot

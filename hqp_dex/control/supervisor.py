@@ -139,6 +139,14 @@ class SupervisorTick:
     extras: dict[str, float] = field(default_factory=dict)
 
 
+def unique_tasks(tasks: Sequence[Task]) -> tuple[Task, ...]:
+    """The tasks as a tuple; a clear error when two share a name (names key the logs)."""
+    names = [t.name for t in tasks]
+    if len(set(names)) != len(names):
+        raise ValueError(f"task names should be unique but got {names}")
+    return tuple(tasks)
+
+
 @dataclass(frozen=True)
 class MainTask:
     """The main task of eq. (15) at one tick, as a resolver of the secondary tasks sees it.
@@ -183,10 +191,7 @@ class Supervisor:
         config: SupervisorConfig,
         robot: RobotModel,
     ) -> None:
-        names = [t.name for t in tasks]
-        if len(set(names)) != len(names):
-            raise ValueError(f"task names should be unique but got {names}")
-        self.tasks = tuple(tasks)
+        self.tasks = unique_tasks(tasks)
         self.cost = cost
         self.config = config
         self._pred = RobotModel(
