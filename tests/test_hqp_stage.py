@@ -438,3 +438,10 @@ def test_reset_starts_a_new_run():
     tick = stage.step(0.0, _ctx(robot, q), MainTask(np.zeros((0, 4)), np.zeros(4)))
     assert tick.rho[0] == 0.0  # A enters again, from the start of its transition
     assert [e.kind for e in stage.events] == ["inserted"]
+
+
+def test_an_unknown_resolver_is_a_clear_error(exchange):
+    from hqp_dex.exceptions import UnknownNameError
+
+    with pytest.raises(UnknownNameError, match="hqp-rho"):
+        build_controller(exchange, resolver="qp-stack")

@@ -48,32 +48,27 @@ class PalmDistance(Task):
         s = p / self.axes
         return 1.0 - float(s @ s), -2.0 * s / self.axes
 
+    def _centroid(self, ctx: TaskContext) -> np.ndarray:
+        """``p_c^o``: the palm in the object frame."""
+        p, _ = ctx.robot.frame_pose(self.palm)
+        return ctx.R_o.T @ (p - ctx.p_o)
+
     def value(self, ctx: TaskContext) -> float:
         """``F(p_c^o)`` at ``ctx`` (positive inside ``S``)."""
-        p, _ = ctx.robot.frame_pose(self.palm)
-        return self.implicit(ctx.R_o.T @ (p - ctx.p_o))[0]
+        return self.implicit(self._centroid(ctx))[0]
 
     def implicit_row(self, ctx: TaskContext) -> tuple[float, np.ndarray]:
         """``F(p_c^o)`` and ``dF/dq~`` ``(ctx.n,)`` at any palm position, inside ``S`` or not:
         the row of the hard level of the HQP first stage (``F <= 0`` linearised,
         :mod:`hqp_dex.control.hqp_stage`)."""
         robot = ctx.robot
-        p, _ = robot.frame_pose(self.palm)
-        p_loc = ctx.R_o.T @ (p - ctx.p_o)
-        F, dF = self.implicit(p_loc)
+        F, dF = self.implicit(self._centroid(ctx))
         J = np.zeros(ctx.n)
-        d = robot.space.dim_p
-        J[: robot.nq] = dF @ ctx.R_o.T @ robot.frame_jacobian(self.palm)[:d]
+        J[: robot.nq] = dF @ ctx.R_o.T @ robot.frame_jacobian(self.palm)[: robot.space.dim_p]
         return F, J
 
     def compute(self, ctx: TaskContext) -> TaskValue:
-        robot = ctx.robot
-        p, _ = robot.frame_pose(self.palm)
-        p_loc = ctx.R_o.T @ (p - ctx.p_o)
-        F, dF = self.implicit(p_loc)
-        J = np.zeros((1, ctx.n))
-        if F <= 0.0:
-            return TaskValue(np.zeros(1), J)
-        d = robot.space.dim_p
-        J[0, : robot.nq] = dF @ ctx.R_o.T @ robot.frame_jacobian(self.palm)[:d]
-        return TaskValue(np.array([F]), J)
+        if self.value(ctx) <= 0.0:  # outside S: no Jacobian needed
+            return TaskValue(np.zeros(1), np.zeros((1, ctx.n)))
+        F, row = self.implicit_row(ctx)
+        return TaskValue(np.array([F]), row[None, :])
