@@ -3,9 +3,12 @@
 ``tests/data/exchange_pinned.npz`` holds, for the projection and the HQP controllers, the
 trajectories of the default exchange run (joints, references, object pose, forces, commanded
 velocity), written by this module's ``__main__`` before the scenario/task refactor of the
-toolkit. Refactors that do not mean to change the behaviour must reproduce them to 1e-9;
-a change that does mean to regenerates the file (``python3 tests/test_exchange_pinned.py``)
-and says so in its commit.
+toolkit. Refactors that do not mean to change the behaviour must reproduce them to 1e-8 of
+each channel's scale (its largest magnitude, at least 1): the last digits differ from one CPU
+to another (the SIMD paths of BLAS and of the compiled kernels: forces of tens of newtons
+differ by a few 1e-9 N between an Intel and an AMD machine), while a change of behaviour moves
+them by far more. A change that does mean to regenerates the file
+(``python3 tests/test_exchange_pinned.py``) and says so in its commit.
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ CHANNELS = (
     "force_desired",
     "qdot_command",
 )
-TOL = 1e-9
+#: Tolerance relative to a channel's scale (its largest magnitude, at least 1).
+TOL = 1e-8
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
@@ -40,7 +44,9 @@ def test_trajectory_matches_the_pinned_one(exchange_runs, controller, channel): 
     got = exchange_runs[controller][channel]
     assert got.shape == want.shape
     err = float(np.max(np.abs(got - want)))
-    assert err <= TOL, f"{controller} {channel}: max deviation {err:.3g}"
+    scale = max(1.0, float(np.max(np.abs(want))))
+    msg = f"{controller} {channel}: max deviation {err:.3g} (scale {scale:.3g})"
+    assert err <= TOL * scale, msg
 
 
 def _write() -> None:  # pragma: no cover - regeneration by hand
