@@ -50,6 +50,37 @@ class ShapeError(HqpDexError, ValueError):
         super().__init__(msg)
 
 
+class InvalidArgumentError(HqpDexError, ValueError):
+    """An argument has a value outside its domain (``n=0``, a negative damping, an unknown
+    strategy, a non-positive tolerance).
+
+    Attributes:
+        name: Name of the offending argument (``"n"``, ``"damping"``, ``"levels[2]"``,
+            ``"posture.damping"``).
+        expected: What was expected, in words (``"a positive integer"``).
+        actual: The value that was given.
+    """
+
+    def __init__(self, name: str, expected: str, actual: object, detail: str = "") -> None:
+        self.name = name
+        self.expected = expected
+        self.actual = actual
+        msg = f"{name} should be {expected} but got {_describe(actual)}"
+        if detail:
+            msg += f" ({detail})"
+        super().__init__(msg)
+
+
+class InvalidArgumentTypeError(InvalidArgumentError, TypeError):
+    """An argument has the wrong type (``n=2.5``, ``n=True``, an element of ``levels`` that
+    is not a ``Level``, something that is not an iterable where one is expected).
+
+    Derives from :class:`InvalidArgumentError` (so that ``except InvalidArgumentError``
+    catches every bad argument) and from :class:`TypeError` (the standard library's
+    convention for a wrong type). Same attributes as :class:`InvalidArgumentError`.
+    """
+
+
 class NonFiniteError(HqpDexError, ValueError):
     """An array holds NaN or infinite entries where only finite values are allowed.
 
@@ -190,6 +221,15 @@ class SolverError(HqpDexError, RuntimeError):
         self.problem = problem
         self.result = result
         super().__init__(f"solver {solver!r} failed: {message}")
+
+
+def _describe(value: object) -> str:
+    """``value`` for an error message: its repr and type when short, else its type only."""
+    kind = type(value).__name__
+    text = repr(value)
+    if len(text) > 60 or "\n" in text:
+        return f"an object of type {kind}"
+    return f"{text} ({kind})"
 
 
 def _fmt_shape(shape: Sequence[int | None]) -> str:

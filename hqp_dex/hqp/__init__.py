@@ -15,6 +15,8 @@ null-space law behind eq. (17) of the paper (section 3.1).
 >>> sol = solve_hierarchy([limits, task], 2)
 >>> np.round(sol.x, 6).tolist(), sol.status.value
 ([1.0, 1.0], 'least_violation')
+>>> [(u.name, round(u.residual, 6)) for u in sol.unmet]  # which level, by how much
+[('task', 1.0)]
 
 In a control loop keep one :class:`HierarchicalSolver` and call :meth:`~HierarchicalSolver.solve`
 every tick: it reuses its QP objects and warm-starts from the previous tick.
@@ -24,7 +26,7 @@ from hqp_dex.hqp.cascade import CascadeSettings, LevelRecord
 from hqp_dex.hqp.laws import augmented_projection_law, recursive_nullspace_law
 from hqp_dex.hqp.level import Level
 from hqp_dex.hqp.problem import LevelQP
-from hqp_dex.hqp.solution import HierarchySolution, HierarchyStatus, LevelReport
+from hqp_dex.hqp.solution import HierarchySolution, HierarchyStatus, LevelReport, UnmetLevel
 from hqp_dex.hqp.solver import HierarchicalSolver, available_solvers, solve_hierarchy
 
 __all__ = [
@@ -36,6 +38,7 @@ __all__ = [
     "LevelQP",
     "LevelRecord",
     "LevelReport",
+    "UnmetLevel",
     "augmented_projection_law",
     "available_solvers",
     "recursive_nullspace_law",

@@ -18,6 +18,7 @@ unregularised problem.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Mapping
 from typing import Any, NamedTuple, Protocol
@@ -32,10 +33,12 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "BackendResult",
+    "LazyBackend",
     "LevelBackend",
     "ProxsuiteBackend",
     "QpsolversBackend",
     "available_level_solvers",
+    "lazy_backend",
     "make_backend",
 ]
 
@@ -235,8 +238,11 @@ class QpsolversBackend:
         return BackendResult(np.asarray(y, dtype=float), duals, 0, True, "found")
 
 
+@functools.cache
 def available_level_solvers() -> tuple[str, ...]:
-    """Names of the installed level backends: ``"proxsuite"`` then the qpsolvers ones."""
+    """Names of the installed level backends: ``"proxsuite"`` then the qpsolvers ones.
+
+    Looked up once per process (qpsolvers fixes its list when it is imported)."""
     names: list[str] = []
     try:
         _proxsuite()
@@ -270,3 +276,63 @@ def make_backend(
     if name == "proxsuite":
         return ProxsuiteBackend(settings)
     return QpsolversBackend(name, settings)
+
+
+class LazyBackend:
+    """A level backend set up at its first solve, not when the solver is built.
+
+    Building a :class:`~hqp_dex.hqp.HierarchicalSolver` then costs no backend set-up: the
+    paths that solve a hierarchy without a QP (the equality and stacked ones) never pay for
+    it, nor do fallback backends that are never needed. The name is checked when the lazy
+    backend is made (:func:`lazy_backend`), and ``settings`` are copied then.
+
+    Attributes:
+        name: Name of the backend.
+    """
+
+    def __init__(self, name: str, settings: Mapping[str, Any] | None = None) -> None:
+        self.name = name
+        self._settings = dict(settings) if settings is not None else None
+        self._backend: LevelBackend | None = None
+
+    @property
+    def built(self) -> bool:
+        """Whether the backend has been set up."""
+        return self._backend is not None
+
+    @property
+    def backend(self) -> LevelBackend:
+        """The backend object (set up now if it was not yet)."""
+        be = self._backend
+        if be is None:
+            be = self._backend = make_backend(self.name, self._settings)
+        return be
+
+    def solve(self, qp: LevelQP, key: int, y0: FloatArray | None) -> BackendResult:
+        """:meth:`LevelBackend.solve` of the backend (set up at the first call)."""
+        return self.backend.solve(qp, key, y0)
+
+    def reset(self) -> None:
+        """Forget the backend's cached QP objects and warm starts (nothing to do before it is
+        set up)."""
+        if self._backend is not None:
+            self._backend.reset()
+
+
+def lazy_backend(
+    name: str,
+    settings: Mapping[str, Any] | None = None,
+    *,
+    valid: tuple[str, ...] | None = None,
+) -> LazyBackend:
+    """A :class:`LazyBackend` called ``name``: the name is checked now, the backend is set
+    up at its first solve.
+
+    Raises:
+        UnknownSolverError: ``name`` is not installed; lists the installed solvers
+            (``valid`` when given, else :func:`available_level_solvers`).
+    """
+    installed = available_level_solvers()
+    if name not in installed:
+        raise UnknownSolverError(name, valid if valid is not None else installed)
+    return LazyBackend(name, settings)

@@ -214,12 +214,18 @@ class Cascade:
             m, p = lv.m, lv.p
             scale_A = float(np.sqrt(np.einsum("ij,ij->", A, A))) if m else 0.0
             tol_A = s.rank_tol * scale_A
+            x_held = x  # a point of the optimal set above (the constraints above hold there)
+            if lam:
+                # damping is lambda^2 ||x||^2 over the optimal set of the levels above
+                # (within x + range Z): re-base x on the point of minimal norm of x + range Z
+                # (the constraints above may not hold there: they are widened to x_held)
+                x = np.zeros(n) if Z is None else x - Z @ (Z.T @ x)
             Az = A if Z is None else A @ Z
             e = lv.b - A @ x
             fA = svd(Az, tol_A)
             qp: LevelQP | None = None
             if problems is not None:
-                qp = self._build(k, lv, x, Z, hard, Az, e, lam2)
+                qp = self._build(k, lv, x, Z, hard, Az, e, lam2, x_held)
                 problems.append(qp)
             strategy, backend, iters, fallback, exact = "least-squares", "", 1, False, True
             refined: Refined | None = None
@@ -238,7 +244,7 @@ class Cascade:
                 Cz = C if Z is None else C @ Z
                 cx0 = C @ x
                 cl, cu = lv.lower - cx0, lv.upper - cx0
-                Gz, gl, gu, keep = self._reduced_hard(hard, x, Z)
+                Gz, gl, gu, keep = self._reduced_hard(hard, x, Z, x_held)
                 tol_K = s.rank_tol * max(scale_A, float(np.sqrt(np.einsum("ij,ij->", C, C))))
                 tol_G = s.rank_tol * (float(np.max(hard.norms)) if hard.norms.size else 1.0)
                 if s.strategy == "auto":
@@ -353,10 +359,15 @@ class Cascade:
 
     # ------------------------------------------------------------------ helpers
     def _reduced_hard(
-        self, hard: _Hard, x: FloatArray, Z: FloatArray | None
+        self,
+        hard: _Hard,
+        x: FloatArray,
+        Z: FloatArray | None,
+        x_held: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.intp]]:
-        """Constraint rows of the levels above in reduced coordinates, without the rows that
-        no free direction moves; bounds widened so that ``z = 0`` is feasible."""
+        """Constraint rows of the levels above in reduced coordinates ``x + Z z``, without the
+        rows that no free direction moves; bounds widened (by rounding) so that the point
+        ``x_held`` (default ``x``, ``z = 0``), where they hold, is feasible."""
         if not hard.lo.shape[0]:
             d = self.n if Z is None else Z.shape[1]
             return np.zeros((0, d)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.intp)
@@ -368,8 +379,13 @@ class Cascade:
             rn = np.sqrt(np.einsum("ij,ij->i", Gz, Gz))
             keep = np.flatnonzero(rn > self.s.rank_tol * hard.norms)
             Gz, gx = Gz[keep], gx[keep]
-        gl = np.minimum(hard.lo[keep] - gx, 0.0)
-        gu = np.maximum(hard.hi[keep] - gx, 0.0)
+        if x_held is None or x_held is x:
+            gl = np.minimum(hard.lo[keep] - gx, 0.0)
+            gu = np.maximum(hard.hi[keep] - gx, 0.0)
+        else:
+            dh = hard.G[keep] @ x_held - gx
+            gl = np.minimum(hard.lo[keep] - gx, dh)
+            gu = np.maximum(hard.hi[keep] - gx, dh)
         return Gz, gl, gu, keep
 
     def _assemble(
@@ -430,11 +446,12 @@ class Cascade:
         Az: FloatArray,
         e: FloatArray,
         lam2: float,
+        x_held: FloatArray | None = None,
     ) -> LevelQP:
         C = lv.C
         Cz = C if Z is None else C @ Z
         cx0 = C @ x
-        Gz, gl, gu, keep = self._reduced_hard(hard, x, Z)
+        Gz, gl, gu, keep = self._reduced_hard(hard, x, Z, x_held)
         return self._assemble(
             k, lv.name, x, Z, Az, e, lam2, Cz, lv.lower - cx0, lv.upper - cx0, Gz, gl, gu, keep
         )

@@ -62,7 +62,7 @@ class HcodActiveSet:
         self.mu_tol = mu_tol
         self.max_iter = max_iter
         self._signature: tuple[tuple[int, int], ...] = ()
-        self._warm: tuple[IntArray, BoolArray] = (_NO_ROWS, _NO_UPS)
+        self._warm: tuple[IntArray, BoolArray, IntArray] = (_NO_ROWS, _NO_UPS, _NO_ROWS)
         self._lam: dict[tuple[float, ...], FloatArray] = {}
         #: Rank of each level's rows at the last solution (directions it took).
         self.ranks: IntArray = _NO_ROWS
@@ -71,10 +71,14 @@ class HcodActiveSet:
     def reset(self) -> None:
         """Forget the warm start."""
         self._signature = ()
-        self._warm = (_NO_ROWS, _NO_UPS)
+        self._warm = (_NO_ROWS, _NO_UPS, _NO_ROWS)
 
     def solve(
-        self, levels: Sequence[Level], damping: Sequence[float], *, warm: bool = True
+        self,
+        levels: Sequence[Level],
+        damping: Sequence[float],
+        warm: bool = True,
+        signature: tuple[tuple[int, int], ...] | None = None,
     ) -> HcodOutcome | None:
         """Exact (damped) lexicographic solution of ``levels``, or ``None`` when this path
         cannot verify one (then the cascade solves the hierarchy).
@@ -83,29 +87,32 @@ class HcodActiveSet:
             levels: The hierarchy, highest priority first.
             damping: The damping ``lambda_k >= 0`` of each level (0: exact).
             warm: Start from the working set of the previous call (same sizes).
+            signature: ``(m, p)`` of each level, if the caller has it.
         """
-        signature = tuple((lv.m, lv.p) for lv in levels)
+        if signature is None:
+            signature = tuple([(lv.m, lv.p) for lv in levels])
         d = _pack(levels, signature, self.n)
-        key = tuple(damping)
+        key = damping if isinstance(damping, tuple) else tuple(damping)
         lam = self._lam.get(key)
         if lam is None:
             lam = np.array(key, dtype=np.float64)
-            if len(self._lam) < 64:
-                self._lam[key] = lam
-        rows, ups = _NO_ROWS, _NO_UPS
+            if len(self._lam) > 64:
+                self._lam.clear()
+            self._lam[key] = lam
+        rows, ups, stages = _NO_ROWS, _NO_UPS, _NO_ROWS
         if warm and signature == self._signature:
-            rows, ups = self._warm
+            rows, ups, stages = self._warm
         P = d.C.shape[0]
         max_iter = self.max_iter if self.max_iter is not None else 60 + 2 * P
-        status, x, w_rows, w_ups, iterations, ranks = hcod_kernel.hcod_active_set(
-            d.A, d.b, d.a_off, d.C, d.lo, d.up, d.c_off, lam, rows, ups, max_iter,
+        status, x, w_rows, w_ups, w_stages, iterations, ranks = hcod_kernel.hcod_active_set(
+            d.A, d.b, d.a_off, d.C, d.lo, d.up, d.c_off, lam, rows, ups, stages, max_iter,
             self.rank_tol, self.feas_tol, self.mu_tol,
         )  # fmt: skip
         if status != hcod_kernel.DONE:
             self.reset()
             return None
         self._signature = signature
-        self._warm = (w_rows, w_ups)
+        self._warm = (w_rows, w_ups, w_stages)
         self.ranks = ranks
         return HcodOutcome(x, iterations, w_rows, d.c_off_t)
 

@@ -43,9 +43,21 @@ KKT verification, stage by stage (each level, then the minimal-norm stage)
       multiplier, which is a valid choice). Held rows at their bound with a zero slack must
       have the sign of an active inequality, except those that an earlier stage has already
       fixed at their bound (a strict multiplier there: every optimum of that convex stage
-      keeps the row active) and rows with a slack, which are equalities for the levels
+      keeps the row active; for a damped stage this is the definition of the damped problem,
+      :mod:`~hqp_dex.hqp.solver`) and rows with a slack, which are equalities for the levels
       below (every optimum of their level has the same slack).
     Once the rows fixed so far span every direction, the stages below cannot move ``x``.
+
+Rows held for the stages below a releasing one
+    A damped level's minimiser is one point: holding for it a row that only a level below
+    needs would move that point. A row that a stage ``k`` releases (a multiplier of the
+    wrong sign, or, for a row of level ``k``, a slack of the wrong sign) and that the step then
+    brings back to its bound while the stages down to
+    ``k`` alone keep it inside is held from stage ``k + 1`` on: it is stacked in the group
+    of rows held for that stage, between levels ``k`` and ``k + 1`` (the stack has ``2 L``
+    groups: for each level, the rows held from it on, then its own rows). Such a row must be
+    met exactly there; the stages above it do not see it (for a damped one, its minimiser
+    must satisfy it, which the primal check verifies).
 
 Search (primal active set on the problem with slacks)
     The first working set (the previous call's, or none) is solved; the rows violated at its
@@ -98,18 +110,31 @@ def _build(
     up: FloatArray,
     c_off: IntArray,
     hstate: IntArray,
+    astage: IntArray,
+    level_of: IntArray,
     S: FloatArray,
     t: FloatArray,
     src: IntArray,
     g_off: IntArray,
 ) -> int:
-    """Stack the equality rows and the held inequality rows, level by level; returns ``M``.
-    ``src[c] >= 0`` is a row of ``A``, ``src[c] = -1 - r`` row ``r`` of ``C``."""
+    """Stack the rows in ``2 L`` groups; returns ``M``. Group ``2 k``: the rows of the levels
+    above ``k`` held for the stages from ``k`` on only (``astage = k``); group ``2 k + 1``:
+    level ``k``'s equality rows and its own held rows. ``src[c] >= 0`` is a row of ``A``,
+    ``src[c] = -1 - r`` row ``r`` of ``C``."""
     n = A.shape[1]
     L = a_off.shape[0] - 1
+    P = C.shape[0]
     M = 0
     for k in range(L):
-        g_off[k] = M
+        g_off[2 * k] = M
+        for r in range(P):
+            if hstate[r] != _FREE and astage[r] == k and level_of[r] < k:
+                for j in range(n):
+                    S[M, j] = C[r, j]
+                t[M] = lo[r] if hstate[r] == _LO else up[r]
+                src[M] = -1 - r
+                M += 1
+        g_off[2 * k + 1] = M
         for i in range(a_off[k], a_off[k + 1]):
             for j in range(n):
                 S[M, j] = A[i, j]
@@ -118,14 +143,14 @@ def _build(
             M += 1
         for r in range(c_off[k], c_off[k + 1]):
             h = hstate[r]
-            if h == _FREE:
+            if h == _FREE or astage[r] != k:
                 continue
             for j in range(n):
                 S[M, j] = C[r, j]
             t[M] = lo[r] if h == _LO else up[r]
             src[M] = -1 - r
             M += 1
-    g_off[L] = M
+    g_off[2 * L] = M
     return M
 
 
@@ -413,6 +438,32 @@ def _holds(
 
 
 @numba.njit(cache=True)
+def _holds_at_stage(
+    C: FloatArray,
+    lo: FloatArray,
+    up: FloatArray,
+    hstate: IntArray,
+    astage: IntArray,
+    k: int,
+    r1: int,
+    x: FloatArray,
+    tol: float,
+) -> bool:
+    """Whether every inequality row ``< r1`` not held for stage ``k`` (free, or held from a
+    later stage on) holds at ``x``."""
+    n = C.shape[1]
+    for r in range(r1):
+        if hstate[r] != _FREE and astage[r] <= k:
+            continue
+        v = 0.0
+        for j in range(n):
+            v += C[r, j] * x[j]
+        if v > up[r] + tol or v < lo[r] - tol:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
 def _verify(
     S: FloatArray,
     src: IntArray,
@@ -426,6 +477,7 @@ def _verify(
     y: FloatArray,
     res: FloatArray,
     hstate: IntArray,
+    astage: IntArray,
     c_off: IntArray,
     C: FloatArray,
     lo: FloatArray,
@@ -441,24 +493,31 @@ def _verify(
     mu: FloatArray,
     yk: FloatArray,
     xk: FloatArray,
-    cx: FloatArray,
+    stage: IntArray,
 ) -> int:
     """KKT verification (module docstring): ``-1`` verified, ``-2`` unverifiable, ``-3`` a
-    damped level's own minimiser violates a row not held, else the stacked position of the
-    row to drop."""
+    damped level's own minimiser violates a row not held for it, else the stacked position
+    of the row to drop (``stage[0]``: the stage that asks for it, ``L`` the minimal-norm
+    one; ``-1``: its own level, by the sign of its slack)."""
+    G = 2 * L
     # pivot rows in direction order: direction q is owned by stacked row piv[q]
-    for k in range(L):
-        for i in range(r_k[k]):
-            piv[s_k[k] + i] = g_off[k] + i
-    M = g_off[L]
+    for g in range(G):
+        for i in range(r_k[g]):
+            piv[s_k[g] + i] = g_off[g] + i
+    M = g_off[G]
     for c in range(M):
         fixed[c] = False
     n_fixed = 0  # directions whose pivot row is fixed (equality, slack, or fixed at bound)
-    # rows that are equalities for every stage below: equality rows, lower == upper rows
     for k in range(L + 1):
+        stage[0] = k
         if k < L:
-            g0, g1 = g_off[k], g_off[k + 1]
-            s = s_k[k]
+            ga = 2 * k  # rows held from this stage on: met exactly, or this is not the path
+            for c in range(g_off[ga], g_off[ga + 1]):
+                if abs(res[c]) > feas_tol:
+                    return _UNVERIFIABLE
+            g = 2 * k + 1
+            g0, g1 = g_off[g], g_off[g + 1]
+            s = s_k[g]
             # the level's own held rows: the slack has the sign of a violation
             worst = -1
             worst_v = feas_tol
@@ -476,14 +535,15 @@ def _verify(
                     worst_v = bad
                     worst = c
             if worst >= 0:
+                stage[0] = -1
                 return worst
             if lam[k] > 0.0 and c_off[k + 1] > 0:
-                # the damped level's own minimiser must keep the rows not held
-                e = s + r_k[k]
+                # the damped level's own minimiser must keep the rows not held for it
+                e = s + r_k[g]
                 for j in range(n):
                     yk[j] = y[j] if j < e else 0.0
                 _apply_q(V, tau, rank, n, yk, xk)
-                if not _holds(C, lo, up, hstate, c_off[k + 1], xk, feas_tol, cx):
+                if not _holds_at_stage(C, lo, up, hstate, astage, k, c_off[k + 1], xk, feas_tol):
                     return _DAMPED_OUT
             # gradient of the stage objective in the coordinates y, on [0, s)
             any_res = lam[k] > 0.0
@@ -532,6 +592,8 @@ def _verify(
                     worst = c
             if worst >= 0:
                 return worst
+            # a strict multiplier fixes its row for the stages below (on an undamped stage
+            # every optimum keeps the row active; on a damped one, by definition)
             for q in range(p):
                 c = piv[q]
                 sc = src[c]
@@ -544,8 +606,9 @@ def _verify(
         if k == L:
             break
         # the level's own rows: equalities, and held rows with a slack, are fixed below
-        g0, g1 = g_off[k], g_off[k + 1]
-        for i in range(r_k[k]):
+        g = 2 * k + 1
+        g0 = g_off[g]
+        for i in range(r_k[g]):
             c = g0 + i
             sc = src[c]
             if sc >= 0:
@@ -573,11 +636,12 @@ def hcod_active_set(
     lam: FloatArray,
     w_rows0: IntArray,
     w_up0: BoolArray,
+    w_stage0: IntArray,
     max_iter: int,
     rank_tol: float,
     feas_tol: float,
     mu_tol: float,
-) -> tuple[int, FloatArray, IntArray, BoolArray, int, IntArray]:
+) -> tuple[int, FloatArray, IntArray, BoolArray, IntArray, int, IntArray]:
     """Exact (damped) lexicographic solution of a hierarchy, any rank, with slacks.
 
     Args:
@@ -587,6 +651,8 @@ def hcod_active_set(
         lam: Damping of each level, shape ``(L,)`` (0: exact).
         w_rows0: First working set: rows of ``C`` held at a bound (e.g. the previous call's).
         w_up0: Whether each is held at its upper bound.
+        w_stage0: The stage from which each is held (its own level, or a lower one: see
+            the module docstring).
         max_iter: Maximum number of stacked decompositions.
         rank_tol: Relative tolerance under which a row counts as dependent on the rows above
             and before it (relative to the norm of its level's rows).
@@ -594,7 +660,8 @@ def hcod_active_set(
         mu_tol: Relative tolerance on the sign of multipliers.
 
     Returns:
-        ``(status, x, held rows, held at upper?, decompositions, rank of each level)``.
+        ``(status, x, held rows, held at upper?, their stages, decompositions, rank of each
+        level)``.
     """
     n = A.shape[1]
     mA = A.shape[0]
@@ -604,11 +671,22 @@ def hcod_active_set(
     S = np.empty((Mmax, n))
     t = np.empty(Mmax)
     src = np.empty(Mmax, dtype=np.int64)
-    g_off = np.zeros(L + 1, dtype=np.int64)
+    G = 2 * L
+    g_off = np.zeros(G + 1, dtype=np.int64)
     V = np.empty((n, n))
     tau = np.zeros(n)
-    s_k = np.zeros(L, dtype=np.int64)
-    r_k = np.zeros(L, dtype=np.int64)
+    s_k = np.zeros(G, dtype=np.int64)
+    r_k = np.zeros(G, dtype=np.int64)
+    lam_g = np.zeros(G)
+    for k in range(L):
+        lam_g[2 * k + 1] = lam[k]
+    level_of = np.zeros(P, dtype=np.int64)
+    for k in range(L):
+        for r in range(c_off[k], c_off[k + 1]):
+            level_of[r] = k
+    astage = level_of.copy()
+    drop_stage = np.full(P, -1, dtype=np.int64)
+    stage = np.zeros(1, dtype=np.int64)
     y = np.zeros(n)
     x = np.zeros(n)
     xs = np.zeros(n)
@@ -617,7 +695,7 @@ def hcod_active_set(
     rn2 = np.zeros(Mmax)
     rn2_0 = np.zeros(Mmax)
     rhs = np.zeros(Mmax)
-    G = np.empty((Mmax + n, n + 1))
+    Gm = np.empty((Mmax + n, n + 1))
     z = np.zeros(n)
     piv = np.zeros(n, dtype=np.int64)
     fixed = np.zeros(Mmax, dtype=np.bool_)
@@ -643,6 +721,8 @@ def hcod_active_set(
                 hstate[r] = _UP
             elif not w_up0[j] and math.isfinite(lo[r]):
                 hstate[r] = _LO
+            if hstate[r] != _FREE and level_of[r] <= w_stage0[j] < L:
+                astage[r] = w_stage0[j]
     rank_tol2 = rank_tol * rank_tol
     iterations = 0
     # start at x = 0, feasible for the problem with slacks once the rows violated there are
@@ -656,9 +736,9 @@ def hcod_active_set(
                 hstate[r] = _LO
     rank = 0
     for _ in range(max_iter):
-        _build(A, b, a_off, C, lo, up, c_off, hstate, S, t, src, g_off)
-        rank = _factor(S, t, src, g_off, L, n, rank_tol2, V, tau, s_k, r_k, rn2, rn2_0)
-        _solve(S, t, g_off, L, n, lam, s_k, r_k, y, res, rhs, G, z)
+        _build(A, b, a_off, C, lo, up, c_off, hstate, astage, level_of, S, t, src, g_off)
+        rank = _factor(S, t, src, g_off, G, n, rank_tol2, V, tau, s_k, r_k, rn2, rn2_0)
+        _solve(S, t, g_off, G, n, lam_g, s_k, r_k, y, res, rhs, Gm, z)
         _apply_q(V, tau, rank, n, y, xs)
         iterations += 1
         finite = True
@@ -703,14 +783,29 @@ def hcod_active_set(
             for i in range(n):
                 x[i] += alpha * step[i]
             hstate[block] = _UP if at_up else _LO
+            # a row that a stage released and that the stages below that one bring back to
+            # its bound (the stages down to the releasing one alone keep it) is held from the
+            # next stage on, never for the stages that released it
+            astage[block] = level_of[block]
+            ds = drop_stage[block]
+            if level_of[block] <= ds < L - 1:
+                e = s_k[2 * ds + 1] + r_k[2 * ds + 1]
+                for i in range(n):
+                    yk[i] = y[i] if i < e else 0.0
+                _apply_q(V, tau, rank, n, yk, xk)
+                v = 0.0
+                for i in range(n):
+                    v += C[block, i] * xk[i]
+                if lo[block] - feas_tol <= v <= up[block] + feas_tol:
+                    astage[block] = ds + 1
             continue
         for i in range(n):
             x[i] = xs[i]
         if not _holds(C, lo, up, hstate, P, xs, feas_tol, cx):
             break  # never expected (the ratio test keeps the rows not held): do not guess
         j = _verify(
-            S, src, g_off, L, n, rank, lam, s_k, r_k, y, res, hstate, c_off, C, lo, up, c_rn,
-            V, tau, feas_tol, mu_tol, piv, fixed, gy, mu, yk, xk, cx,
+            S, src, g_off, L, n, rank, lam, s_k, r_k, y, res, hstate, astage, c_off, C, lo,
+            up, c_rn, V, tau, feas_tol, mu_tol, piv, fixed, gy, mu, yk, xk, stage,
         )  # fmt: skip
         if j == _VERIFIED:
             nw = 0
@@ -719,16 +814,27 @@ def hcod_active_set(
                     nw += 1
             w_rows = np.empty(nw, dtype=np.int64)
             w_up = np.zeros(nw, dtype=np.bool_)
+            w_stage = np.zeros(nw, dtype=np.int64)
             q = 0
             for r in range(P):
                 if hstate[r] != _FREE:
                     w_rows[q] = r
                     w_up[q] = hstate[r] != _LO
+                    w_stage[q] = astage[r]
                     q += 1
-            return DONE, xs.copy(), w_rows, w_up, iterations, r_k.copy()
+            ranks = np.zeros(L, dtype=np.int64)
+            for k in range(L):
+                ranks[k] = r_k[2 * k] + r_k[2 * k + 1]
+            return DONE, xs.copy(), w_rows, w_up, w_stage, iterations, ranks
         if j < 0:
             break
         r = -1 - src[j]
+        if stage[0] >= 0:
+            if drop_stage[r] >= stage[0] and astage[r] > level_of[r]:
+                break  # released again by a stage it was already moved past: do not cycle
+            drop_stage[r] = stage[0]
+        else:  # released by its own level (its slack): the levels below may still hold it
+            drop_stage[r] = level_of[r]
         # a held row whose slack has the wrong sign is released, unless it lies beyond its
         # other bound: it is then held there (the point stays feasible with slacks)
         v = 0.0
@@ -740,9 +846,10 @@ def hcod_active_set(
             hstate[r] = _LO
         else:
             hstate[r] = _FREE
+            astage[r] = level_of[r]
     return (
         NOT_THIS_PATH, x, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.bool_),
-        iterations, r_k.copy(),
+        np.zeros(0, dtype=np.int64), iterations, np.zeros(L, dtype=np.int64),
     )  # fmt: skip
 
 
@@ -751,5 +858,6 @@ def warm_up() -> None:
     hcod_active_set(
         np.ones((1, 2)), np.ones(1), np.array([0, 0, 1], dtype=np.int64), np.eye(2),
         -np.ones(2), np.ones(2), np.array([0, 2, 2], dtype=np.int64), np.zeros(2),
-        np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.bool_), 60, 1e-10, 1e-9, 1e-9,
+        np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.bool_), np.zeros(0, dtype=np.int64),
+        60, 1e-10, 1e-9, 1e-9,
     )  # fmt: skip

@@ -99,7 +99,7 @@ def test_overdetermined_first_level_falls_back_and_says_so() -> None:
     ]
     sol = solve_hierarchy(levels, 3, solver="daqp-hierarchical")
     np.testing.assert_allclose(sol.x, [0.8, 3.0, 0.0], atol=1e-12)
-    assert sol.path == "cascade"
+    assert sol.path == "equality"  # the rank-revealing stacked path takes conflicting rows
     assert sol.fallback and all(r.fallback for r in sol.records)
 
 

@@ -42,8 +42,9 @@ DRAWN = _draws()
 @pytest.mark.parametrize("strategy", ["auto", "cascade"])
 def test_equals_recursive_nullspace_formula(strategy: str) -> None:
     """600 stacks with rank-deficient, duplicated and conflicting rows: the stacked
-    decomposition (``auto``; it hands dependent stacks to the level-by-level SVD recursion)
-    and the cascade both give the Siciliano–Slotine ``x`` to 1e-10."""
+    decomposition (``auto``: the regular one, and the rank-revealing one for dependent
+    stacks) and the cascade (level-by-level SVD recursion) both give the Siciliano–Slotine
+    ``x`` to 1e-10."""
     paths: set[str] = set()
     for levels, n in DRAWN:
         ref = siciliano_slotine([(lv.A, lv.b) for lv in levels], n)
@@ -51,7 +52,7 @@ def test_equals_recursive_nullspace_formula(strategy: str) -> None:
         scale = max(1.0, float(np.abs(ref).max()))
         np.testing.assert_allclose(sol.x, ref, rtol=0, atol=1e-10 * scale)
         paths.add(sol.path)
-    assert paths == ({"equality", "cascade"} if strategy == "auto" else {"cascade"})
+    assert paths == ({"equality"} if strategy == "auto" else {"cascade"})
 
 
 def test_package_law_equals_the_test_formula() -> None:

@@ -165,7 +165,9 @@ def test_zero_damping_is_exact_and_damping_is_levenberg_marquardt(rng: np.random
     damped = solve_hierarchy([Level(A=A, b=b)], n, damping=lam)
     expected = A.T @ np.linalg.solve(A @ A.T + lam**2 * np.eye(3), b)
     np.testing.assert_allclose(damped.x, expected, atol=1e-12)
-    assert damped.path == "cascade"
+    assert damped.path == "equality"  # damping is solved on the stacked path
+    cascade = solve_hierarchy([Level(A=A, b=b)], n, damping=lam, strategy="cascade")
+    np.testing.assert_allclose(cascade.x, expected, atol=1e-12)
 
 
 def test_damping_keeps_strict_priority(rng: np.random.Generator) -> None:
