@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import doctest
 import io
 import re
 from pathlib import Path
@@ -28,3 +29,15 @@ def test_the_add_a_task_example_runs_with_both_resolvers():
     lines = out.getvalue().split("\n")
     assert lines[:2] == ["supervisor [ 1.  -0.5]", "hqp [ 1.  -0.5]"]
     assert "prints `supervisor [ 1.  -0.5]` and `hqp [ 1.  -0.5]`" in README.read_text()
+
+
+def test_the_hierarchical_qp_example_prints_what_the_readme_says():
+    """The doctest block of the README's section on ``hqp_dex.hqp``."""
+    text = README.read_text()
+    start = text.index("## Hierarchical QPs")
+    m = re.search(r"```python\n(>>> .*?)```", text[start:], re.S)
+    assert m, "no doctest block in the README's section on hqp_dex.hqp"
+    test = doctest.DocTestParser().get_doctest(m.group(1), {}, "README:hqp", "README.md", 0)
+    runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE)
+    runner.run(test)
+    assert runner.failures == 0 and runner.tries >= 10
