@@ -11,6 +11,10 @@ obstacles), then five equality tasks of ``3n/10, 3n/10, n/5, n/5, 3n/20`` rows (
 * ``tight``: limits scaled so that many are;
 * ``eq``: the five equality tasks alone (the equality fast path against the analytical law).
 
+(The generator is :func:`hqp_dex.bench.hierarchies.case_study_hierarchy`, shared with
+``studies/bench_hqp_kinds.py``, which times the degenerate, damped and whole-body kinds of
+hierarchies of that module over tick sequences.)
+
 Every method solves the same problems, side by side in one run: in every round each hierarchy
 is visited in turn and, for each, the methods take turns in a shuffled order, each solving it
 ``--block`` times in a row (so that one method's cache footprint does not land on the next
@@ -47,13 +51,14 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from hqp_dex.bench.hierarchies import case_study_hierarchy
+from hqp_dex.bench.hierarchies import case_study_levels as build_levels
 from hqp_dex.hqp import HierarchicalSolver, Level, available_solvers, recursive_nullspace_law
 
 FloatArray = NDArray[np.float64]
 Solve = Callable[[Sequence[Level]], FloatArray]
 
 REGIMES = ("loose", "active", "tight", "eq", "ticks")
-SCALE = {"loose": 100.0, "active": 0.8, "tight": 0.25, "eq": 1.0, "ticks": 0.8}
 QP_BACKENDS = ("proxsuite", "clarabel", "daqp", "osqp", "piqp", "proxqp", "quadprog")
 
 
@@ -70,38 +75,6 @@ class Result:
     ratio: float
     max_dx: float
     paths: str
-
-
-def case_study_hierarchy(
-    rng: np.random.Generator, n: int, regime: str
-) -> tuple[list[Level], dict[str, FloatArray]]:
-    """A random hierarchy of the case-study structure (see the module docstring) and its raw
-    data (for the random walk of the ``ticks`` regime)."""
-    sizes = [3 * n // 10, 3 * n // 10, n // 5, n // 5, max(1, 3 * n // 20)]
-    data: dict[str, FloatArray] = {}
-    for k, m in enumerate(sizes):
-        data[f"A{k}"] = rng.standard_normal((m, n))
-        data[f"b{k}"] = 0.3 * rng.standard_normal(m)
-    q = n // 5
-    data["G"] = rng.standard_normal((q, n))
-    data["xdot_max"] = rng.uniform(0.5, 1.5, n) * SCALE[regime]
-    data["g_max"] = rng.uniform(0.5, 2.0, q) * 3.0 * SCALE[regime]
-    return build_levels(data, n, with_limits=regime != "eq"), data
-
-
-def build_levels(data: dict[str, FloatArray], n: int, *, with_limits: bool) -> list[Level]:
-    """Levels from the raw data of :func:`case_study_hierarchy`."""
-    levels = []
-    if with_limits:
-        C = np.vstack((np.eye(n), data["G"]))
-        lower = np.concatenate((-data["xdot_max"], np.full(data["G"].shape[0], -np.inf)))
-        upper = np.concatenate((data["xdot_max"], data["g_max"]))
-        levels.append(Level(C=C, lower=lower, upper=upper, name="limits"))
-    k = 0
-    while f"A{k}" in data:
-        levels.append(Level(A=data[f"A{k}"], b=data[f"b{k}"], name=f"task{k + 1}"))
-        k += 1
-    return levels
 
 
 def methods_for(n: int, regime: str, installed: Sequence[str]) -> dict[str, Callable[[], Solve]]:
