@@ -63,6 +63,7 @@ from tqdm import tqdm
 from hqp_dex.bench.hierarchies import KINDS, independent_hierarchies, tick_sequence
 from hqp_dex.bench.level_qps import reference_solve
 from hqp_dex.hqp import HierarchicalSolver, Level
+from hqp_dex.hqp.daqp_backend import stack_levels
 
 FloatArray = NDArray[np.float64]
 
@@ -109,36 +110,9 @@ class Method:
 def daqp_stack(
     levels: Sequence[Level], n: int
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.intc]]:
-    """DAQP's hierarchical data ``(A, bupper, blower, break_points)``: the rows of all levels
-    stacked (equality rows with ``blower = bupper = b``, inequality rows without both bounds
-    infinite, infinite bounds as ``+-1e30``), ``break_points[k]`` the end row of level ``k``
-    (levels without rows left out)."""
-    blocks: list[FloatArray] = []
-    ups: list[FloatArray] = []
-    los: list[FloatArray] = []
-    bps: list[int] = []
-    total = 0
-    for lv in levels:
-        rows = 0
-        if lv.m:
-            blocks.append(lv.A)
-            ups.append(lv.b)
-            los.append(lv.b)
-            rows += lv.m
-        if lv.p:
-            keep = np.isfinite(lv.lower) | np.isfinite(lv.upper)
-            if keep.any():
-                blocks.append(lv.C[keep])
-                ups.append(np.minimum(lv.upper[keep], DAQP_INF))
-                los.append(np.maximum(lv.lower[keep], -DAQP_INF))
-                rows += int(keep.sum())
-        if rows:
-            total += rows
-            bps.append(total)
-    if not total:
-        return np.zeros((0, n)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.intc)
-    A = np.ascontiguousarray(np.concatenate(blocks))
-    return A, np.concatenate(ups), np.concatenate(los), np.array(bps, dtype=np.intc)
+    """DAQP's hierarchical data ``(A, bupper, blower, break_points)``, as the package stacks it
+    for DAQP (:func:`hqp_dex.hqp.daqp_backend.stack_levels`)."""
+    return stack_levels(levels, n)
 
 
 def methods_for(

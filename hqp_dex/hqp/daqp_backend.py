@@ -50,6 +50,41 @@ __all__ = ["DaqpHierarchical", "DaqpOutcome", "daqp_available"]
 DAQP_INF = 1e30
 
 
+def stack_levels(
+    levels: Sequence[Level], n: int
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.intc]]:
+    """DAQP's hierarchical data for ``levels`` of ``n`` variables: ``(A, bupper, blower,
+    break_points)``, the rows of all levels stacked (equality rows with ``blower = bupper = b``,
+    inequality rows without both bounds infinite, infinite bounds as ``+-DAQP_INF``),
+    ``break_points[k]`` the end row of level ``k`` (levels without rows left out)."""
+    blocks: list[FloatArray] = []
+    ups: list[FloatArray] = []
+    los: list[FloatArray] = []
+    bps: list[int] = []
+    total = 0
+    for lv in levels:
+        rows = 0
+        if lv.m:
+            blocks.append(lv.A)
+            ups.append(lv.b)
+            los.append(lv.b)
+            rows += lv.m
+        if lv.p:
+            keep = np.isfinite(lv.lower) | np.isfinite(lv.upper)
+            if keep.any():
+                blocks.append(lv.C[keep])
+                ups.append(np.minimum(lv.upper[keep], DAQP_INF))
+                los.append(np.maximum(lv.lower[keep], -DAQP_INF))
+                rows += int(keep.sum())
+        if rows:
+            total += rows
+            bps.append(total)
+    if not total:
+        return np.zeros((0, n)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.intc)
+    A = np.ascontiguousarray(np.concatenate(blocks))
+    return A, np.concatenate(ups), np.concatenate(los), np.array(bps, dtype=np.intc)
+
+
 def daqp_available() -> bool:
     """Whether the ``daqp`` package is installed."""
     try:
@@ -94,33 +129,9 @@ class DaqpHierarchical:
     def stack(
         self, levels: Sequence[Level]
     ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.intc]]:
-        """DAQP's data for ``levels``: ``(A, bupper, blower, break_points)``."""
-        blocks: list[FloatArray] = []
-        ups: list[FloatArray] = []
-        los: list[FloatArray] = []
-        bps: list[int] = []
-        total = 0
-        for lv in levels:
-            rows = 0
-            if lv.m:
-                blocks.append(lv.A)
-                ups.append(lv.b)
-                los.append(lv.b)
-                rows += lv.m
-            if lv.p:
-                keep = np.isfinite(lv.lower) | np.isfinite(lv.upper)
-                if keep.any():
-                    blocks.append(lv.C[keep])
-                    ups.append(np.minimum(lv.upper[keep], DAQP_INF))
-                    los.append(np.maximum(lv.lower[keep], -DAQP_INF))
-                    rows += int(keep.sum())
-            if rows:
-                total += rows
-                bps.append(total)
-        if not total:
-            return np.zeros((0, self.n)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.intc)
-        A = np.ascontiguousarray(np.concatenate(blocks))
-        return A, np.concatenate(ups), np.concatenate(los), np.array(bps, dtype=np.intc)
+        """DAQP's data for ``levels``: ``(A, bupper, blower, break_points)``
+        (:func:`stack_levels`)."""
+        return stack_levels(levels, self.n)
 
     def solve(self, levels: Sequence[Level]) -> DaqpOutcome:
         """Solve ``levels`` with DAQP's hierarchical mode."""

@@ -77,6 +77,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from hqp_dex.hqp.stacked_kernel import apply_reflector
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
@@ -249,42 +251,7 @@ def _factor(
             tr = tau[rank]
             M = g_off[L]
             if tr != 0.0:
-                c = p + 1
-                while c + 3 < M:  # four rows at a time: independent sums, more ILP
-                    w0 = S[c, rank]
-                    w1 = S[c + 1, rank]
-                    w2 = S[c + 2, rank]
-                    w3 = S[c + 3, rank]
-                    for j in range(rank + 1, n):
-                        v = V[rank, j]
-                        w0 += v * S[c, j]
-                        w1 += v * S[c + 1, j]
-                        w2 += v * S[c + 2, j]
-                        w3 += v * S[c + 3, j]
-                    w0 *= tr
-                    w1 *= tr
-                    w2 *= tr
-                    w3 *= tr
-                    S[c, rank] -= w0
-                    S[c + 1, rank] -= w1
-                    S[c + 2, rank] -= w2
-                    S[c + 3, rank] -= w3
-                    for j in range(rank + 1, n):
-                        v = V[rank, j]
-                        S[c, j] -= w0 * v
-                        S[c + 1, j] -= w1 * v
-                        S[c + 2, j] -= w2 * v
-                        S[c + 3, j] -= w3 * v
-                    c += 4
-                while c < M:
-                    w = S[c, rank]
-                    for j in range(rank + 1, n):
-                        w += V[rank, j] * S[c, j]
-                    w *= tr
-                    S[c, rank] -= w
-                    for j in range(rank + 1, n):
-                        S[c, j] -= w * V[rank, j]
-                    c += 1
+                apply_reflector(S, V, rank, rank, p + 1, M, n, tr)
             for c in range(p + 1, g1):
                 rn2[c] -= S[c, rank] * S[c, rank]
             rank += 1
@@ -414,6 +381,23 @@ def _apply_q(
 
 
 @numba.njit(cache=True)
+def _truncated(
+    V: FloatArray,
+    tau: FloatArray,
+    rank: int,
+    n: int,
+    y: FloatArray,
+    e: int,
+    yk: FloatArray,
+    xk: FloatArray,
+) -> None:
+    """``xk = Q [y[:e], 0]``: the point the stages that own the directions ``[0, e)`` reach."""
+    for j in range(n):
+        yk[j] = y[j] if j < e else 0.0
+    _apply_q(V, tau, rank, n, yk, xk)
+
+
+@numba.njit(cache=True)
 def _holds(
     C: FloatArray,
     lo: FloatArray,
@@ -539,10 +523,7 @@ def _verify(
                 return worst
             if lam[k] > 0.0 and c_off[k + 1] > 0:
                 # the damped level's own minimiser must keep the rows not held for it
-                e = s + r_k[g]
-                for j in range(n):
-                    yk[j] = y[j] if j < e else 0.0
-                _apply_q(V, tau, rank, n, yk, xk)
+                _truncated(V, tau, rank, n, y, s + r_k[g], yk, xk)
                 if not _holds_at_stage(C, lo, up, hstate, astage, k, c_off[k + 1], xk, feas_tol):
                     return _DAMPED_OUT
             # gradient of the stage objective in the coordinates y, on [0, s)
@@ -789,10 +770,7 @@ def hcod_active_set(
             astage[block] = level_of[block]
             ds = drop_stage[block]
             if level_of[block] <= ds < L - 1:
-                e = s_k[2 * ds + 1] + r_k[2 * ds + 1]
-                for i in range(n):
-                    yk[i] = y[i] if i < e else 0.0
-                _apply_q(V, tau, rank, n, yk, xk)
+                _truncated(V, tau, rank, n, y, s_k[2 * ds + 1] + r_k[2 * ds + 1], yk, xk)
                 v = 0.0
                 for i in range(n):
                     v += C[block, i] * xk[i]

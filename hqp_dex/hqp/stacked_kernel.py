@@ -44,7 +44,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
-__all__ = ["DONE", "NOT_THIS_PATH", "stacked_active_set", "warm_up"]
+__all__ = ["DONE", "NOT_THIS_PATH", "apply_reflector", "stacked_active_set", "warm_up"]
 
 #: Status of :func:`stacked_active_set`: solved and KKT-verified.
 DONE = 1
@@ -65,6 +65,52 @@ _NORM2 = 0  # entry of the float state (array `fst`): squared Frobenius norm of 
 
 
 # ------------------------------------------------------------------------ dense kernels
+@numba.njit(cache=True)
+def apply_reflector(
+    S: FloatArray, V: FloatArray, vrow: int, col: int, r0: int, M: int, n: int, tau: float
+) -> None:
+    """Rows ``r0 .. M - 1`` of ``S`` times the Householder reflection ``I - tau v v^T`` with
+    ``v = (0, ..., 0, 1, V[vrow, col + 1:])`` (its 1 at ``col``, LAPACK's convention), in place.
+    Four rows at a time: independent sums (the same result, more instruction-level
+    parallelism). ``V`` may be ``S`` itself (the vector in a row before ``r0``)."""
+    r = r0
+    while r + 3 < M:
+        w0 = S[r, col]
+        w1 = S[r + 1, col]
+        w2 = S[r + 2, col]
+        w3 = S[r + 3, col]
+        for i in range(col + 1, n):
+            v = V[vrow, i]
+            w0 += v * S[r, i]
+            w1 += v * S[r + 1, i]
+            w2 += v * S[r + 2, i]
+            w3 += v * S[r + 3, i]
+        w0 *= tau
+        w1 *= tau
+        w2 *= tau
+        w3 *= tau
+        S[r, col] -= w0
+        S[r + 1, col] -= w1
+        S[r + 2, col] -= w2
+        S[r + 3, col] -= w3
+        for i in range(col + 1, n):
+            v = V[vrow, i]
+            S[r, i] -= w0 * v
+            S[r + 1, i] -= w1 * v
+            S[r + 2, i] -= w2 * v
+            S[r + 3, i] -= w3 * v
+        r += 4
+    while r < M:
+        w = S[r, col]
+        for i in range(col + 1, n):
+            w += V[vrow, i] * S[r, i]
+        w *= tau
+        S[r, col] -= w
+        for i in range(col + 1, n):
+            S[r, i] -= w * V[vrow, i]
+        r += 1
+
+
 @numba.njit(cache=True)
 def _factor(S: FloatArray, M: int, n: int, tol2: float, tau: FloatArray) -> bool:
     """Householder QR of ``S[:M]^T`` in place: row ``j`` keeps ``L[j, :j+1]`` in its first
@@ -93,44 +139,8 @@ def _factor(S: FloatArray, M: int, n: int, tol2: float, tau: FloatArray) -> bool
         if beta * beta <= tol2:
             return False
         tj = tau[j]
-        if tj == 0.0:
-            continue
-        r = j + 1
-        while r + 3 < M:  # four rows at a time: independent sums (same result, more ILP)
-            w0 = S[r, j]
-            w1 = S[r + 1, j]
-            w2 = S[r + 2, j]
-            w3 = S[r + 3, j]
-            for i in range(j + 1, n):
-                v = S[j, i]
-                w0 += v * S[r, i]
-                w1 += v * S[r + 1, i]
-                w2 += v * S[r + 2, i]
-                w3 += v * S[r + 3, i]
-            w0 *= tj
-            w1 *= tj
-            w2 *= tj
-            w3 *= tj
-            S[r, j] -= w0
-            S[r + 1, j] -= w1
-            S[r + 2, j] -= w2
-            S[r + 3, j] -= w3
-            for i in range(j + 1, n):
-                v = S[j, i]
-                S[r, i] -= w0 * v
-                S[r + 1, i] -= w1 * v
-                S[r + 2, i] -= w2 * v
-                S[r + 3, i] -= w3 * v
-            r += 4
-        while r < M:
-            w = S[r, j]
-            for i in range(j + 1, n):
-                w += S[j, i] * S[r, i]
-            w *= tj
-            S[r, j] -= w
-            for i in range(j + 1, n):
-                S[r, i] -= w * S[j, i]
-            r += 1
+        if tj != 0.0:
+            apply_reflector(S, S, j, j, j + 1, M, n, tj)
     return True
 
 
