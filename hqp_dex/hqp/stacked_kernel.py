@@ -65,7 +65,7 @@ _NORM2 = 0  # entry of the float state (array `fst`): squared Frobenius norm of 
 
 
 # ------------------------------------------------------------------------ dense kernels
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def apply_reflector(
     S: FloatArray, V: FloatArray, vrow: int, col: int, r0: int, M: int, n: int, tau: float
 ) -> None:
