@@ -30,6 +30,13 @@ Each level is solved, in order of cost, by
 
 With ``strategy="qp"`` steps 1–2 are skipped: every level goes through a QP backend, which is
 the plain cascade of the paper.
+
+A damped level (Levenberg–Marquardt ``lambda``, the damped problem of
+:mod:`~hqp_dex.hqp.solver`) adds ``lambda^2 ||x||^2`` to its objective: its point is re-based
+on the minimal-norm point of ``x_k + range(Z)``, where the constraints above may not hold, so
+their reduced bounds are widened to contain the previous point (where they do) rather than
+``z = 0``. The constraints with a non-zero multiplier at its optimum become equalities for the
+levels below, as for any level, which is the damped problem's rule.
 """
 
 from __future__ import annotations
