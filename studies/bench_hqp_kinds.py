@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import inspect
 import os
 import random
 import sys
@@ -354,13 +353,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 qp_solver=args.qp_solver,
                 progress=bar,
             )
-    damped = "damping" in inspect.signature(reference_solve).parameters
     note = (
         f"Median / p99 [µs] per solve ({args.rounds} round(s) x {args.ticks} ticks, "
         f"{'independent draws' if args.independent else 'random walk'}), in parentheses the "
         "median over DAQP's own hierarchical call (`daqp`); `daqp-h` is the package's "
         "`solver='daqp-hierarchical'`. max |dx|: `auto` against reference_solve "
-        f"({'with' if damped else 'without'} the levels' damping) on {args.ref_samples} ticks. "
+        f"(with the levels' damping) on {args.ref_samples} ticks. "
         f"Load average (1 min) {load_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the "
         f"end, {os.cpu_count()} cores."
     )

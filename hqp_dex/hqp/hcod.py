@@ -17,21 +17,15 @@ from numpy.typing import NDArray
 
 from hqp_dex.hqp import hcod_kernel
 from hqp_dex.hqp.level import Level
-from hqp_dex.hqp.stacked_active_set import StackedOutcome, _pack
+from hqp_dex.hqp.stacked_active_set import _NO_ROWS, _NO_UPS, StackedOutcome, _pack
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
-__all__ = ["HcodActiveSet", "HcodOutcome"]
+__all__ = ["HcodActiveSet"]
 
-_NO_ROWS = np.zeros(0, dtype=np.int64)
-_NO_UPS = np.zeros(0, dtype=np.bool_)
 _warmed_up = False
-
-
-class HcodOutcome(StackedOutcome):
-    """A :class:`~hqp_dex.hqp.stacked_active_set.StackedOutcome` of the general path."""
 
 
 class HcodActiveSet:
@@ -63,9 +57,7 @@ class HcodActiveSet:
         self.max_iter = max_iter
         self._signature: tuple[tuple[int, int], ...] = ()
         self._warm: tuple[IntArray, BoolArray, IntArray] = (_NO_ROWS, _NO_UPS, _NO_ROWS)
-        self._lam: dict[tuple[float, ...], FloatArray] = {}
-        #: Rank of each level's rows at the last solution (directions it took).
-        self.ranks: IntArray = _NO_ROWS
+        self._lam: dict[int, FloatArray] = {}  # a damping buffer per number of levels
         warm_up()
 
     def reset(self) -> None:
@@ -76,29 +68,30 @@ class HcodActiveSet:
     def solve(
         self,
         levels: Sequence[Level],
-        damping: Sequence[float],
+        damping: Sequence[float] | None = None,
         warm: bool = True,
         signature: tuple[tuple[int, int], ...] | None = None,
-    ) -> HcodOutcome | None:
+    ) -> StackedOutcome | None:
         """Exact (damped) lexicographic solution of ``levels``, or ``None`` when this path
         cannot verify one (then the cascade solves the hierarchy).
 
         Args:
             levels: The hierarchy, highest priority first.
-            damping: The damping ``lambda_k >= 0`` of each level (0: exact).
+            damping: The damping ``lambda_k >= 0`` of each level (0: exact); ``None``: no
+                level is damped.
             warm: Start from the working set of the previous call (same sizes).
             signature: ``(m, p)`` of each level, if the caller has it.
+
+        Returns:
+            The solution, with the directions each level's rows took (``ranks``).
         """
         if signature is None:
             signature = tuple([(lv.m, lv.p) for lv in levels])
         d = _pack(levels, signature, self.n)
-        key = damping if isinstance(damping, tuple) else tuple(damping)
-        lam = self._lam.get(key)
+        lam = self._lam.get(len(signature))
         if lam is None:
-            lam = np.array(key, dtype=np.float64)
-            if len(self._lam) > 64:
-                self._lam.clear()
-            self._lam[key] = lam
+            lam = self._lam.setdefault(len(signature), np.zeros(len(signature)))
+        lam[:] = 0.0 if damping is None else damping
         rows, ups, stages = _NO_ROWS, _NO_UPS, _NO_ROWS
         if warm and signature == self._signature:
             rows, ups, stages = self._warm
@@ -113,8 +106,7 @@ class HcodActiveSet:
             return None
         self._signature = signature
         self._warm = (w_rows, w_ups, w_stages)
-        self.ranks = ranks
-        return HcodOutcome(x, iterations, w_rows, d.c_off_t)
+        return StackedOutcome(x, iterations, w_rows, d.c_off_t, ranks)
 
 
 def warm_up() -> None:

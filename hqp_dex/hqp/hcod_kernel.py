@@ -398,30 +398,6 @@ def _truncated(
 
 
 @numba.njit(cache=True)
-def _holds(
-    C: FloatArray,
-    lo: FloatArray,
-    up: FloatArray,
-    hstate: IntArray,
-    r1: int,
-    x: FloatArray,
-    tol: float,
-    cx: FloatArray,
-) -> bool:
-    """Whether every inequality row ``< r1`` not held holds at ``x`` (``cx[:r1] = C x``)."""
-    n = C.shape[1]
-    ok = True
-    for r in range(r1):
-        v = 0.0
-        for j in range(n):
-            v += C[r, j] * x[j]
-        cx[r] = v
-        if hstate[r] == _FREE and (v > up[r] + tol or v < lo[r] - tol):
-            ok = False
-    return ok
-
-
-@numba.njit(cache=True)
 def _holds_at_stage(
     C: FloatArray,
     lo: FloatArray,
@@ -434,7 +410,7 @@ def _holds_at_stage(
     tol: float,
 ) -> bool:
     """Whether every inequality row ``< r1`` not held for stage ``k`` (free, or held from a
-    later stage on) holds at ``x``."""
+    later stage on) holds at ``x`` (with ``k = L``: every row not held)."""
     n = C.shape[1]
     for r in range(r1):
         if hstate[r] != _FREE and astage[r] <= k:
@@ -684,8 +660,6 @@ def hcod_active_set(
     mu = np.zeros(n)
     yk = np.zeros(n)
     xk = np.zeros(n)
-    cx = np.zeros(P)
-    dc = np.zeros(P)
     c_rn = np.zeros(P)
     hstate = np.zeros(P, dtype=np.int64)
     for r in range(P):
@@ -708,12 +682,11 @@ def hcod_active_set(
     iterations = 0
     # start at x = 0, feasible for the problem with slacks once the rows violated there are
     # held (with their slack); any working set is feasible there, the first one included
-    _holds(C, lo, up, hstate, P, x, feas_tol, cx)
     for r in range(P):
         if hstate[r] == _FREE:
-            if cx[r] > up[r] + feas_tol:
+            if up[r] < -feas_tol:
                 hstate[r] = _UP
-            elif cx[r] < lo[r] - feas_tol:
+            elif lo[r] > feas_tol:
                 hstate[r] = _LO
     rank = 0
     for _ in range(max_iter):
@@ -745,7 +718,6 @@ def hcod_active_set(
             for j in range(n):
                 d += C[r, j] * step[j]
                 cr += C[r, j] * x[j]
-            dc[r] = d
             e = eps * c_rn[r]
             if d > e and math.isfinite(up[r]):
                 a = (up[r] - cr) / d
@@ -779,7 +751,7 @@ def hcod_active_set(
             continue
         for i in range(n):
             x[i] = xs[i]
-        if not _holds(C, lo, up, hstate, P, xs, feas_tol, cx):
+        if not _holds_at_stage(C, lo, up, hstate, astage, L, P, xs, feas_tol):
             break  # never expected (the ratio test keeps the rows not held): do not guess
         j = _verify(
             S, src, g_off, L, n, rank, lam, s_k, r_k, y, res, hstate, astage, c_off, C, lo,

@@ -144,24 +144,9 @@ class Level:
         if C_arr is None:
             C_arr = _empty_rows(n)
         m, p = A_arr.shape[0], C_arr.shape[0]
-        if b is None:
-            b_arr = np.zeros(m) if m else _EMPTY
-        elif type(b) is np.ndarray and b.dtype == _F64 and b.shape == (m,):
-            b_arr = b
-        else:
-            b_arr = _vector(label, "b", b, m)
-        if lower is None:
-            lo = _filled(p, _NEG_INF)
-        elif type(lower) is np.ndarray and lower.dtype == _F64 and lower.shape == (p,):
-            lo = lower
-        else:
-            lo = _vector(label, "lower", lower, p)
-        if upper is None:
-            up = _filled(p, _POS_INF)
-        elif type(upper) is np.ndarray and upper.dtype == _F64 and upper.shape == (p,):
-            up = upper
-        else:
-            up = _vector(label, "upper", upper, p)
+        b_arr = (np.zeros(m) if m else _EMPTY) if b is None else _vector(label, "b", b, m)
+        lo = _filled(p, _NEG_INF) if lower is None else _vector(label, "lower", lower, p)
+        up = _filled(p, _POS_INF) if upper is None else _vector(label, "upper", upper, p)
         scan = _SCAN[0] if _SCAN else _compile_scan()
         if not scan(A_arr, b_arr, C_arr, lo, up):
             _diagnose(label, A_arr, b_arr, C_arr, lo, up)
@@ -309,7 +294,9 @@ def _matrix(label: str, arg: str, value: ArrayLike, n: int | None) -> FloatArray
 
 
 def _vector(label: str, arg: str, value: ArrayLike, size: int) -> FloatArray:
-    """``value`` as a float64 vector of ``size`` entries."""
+    """``value`` as a float64 vector of ``size`` entries (as it is when it already is one)."""
+    if type(value) is np.ndarray and value.dtype == _F64 and value.shape == (size,):
+        return value
     arr = _convert(f"{label}.{arg}", value, (size,))
     if arr.shape != (size,):
         raise ShapeError(f"{label}.{arg}", (size,), arr.shape)

@@ -231,7 +231,6 @@ class HierarchicalSolver:
         self._general = HcodActiveSet(self.n, rank_tol=rank_tol, feas_tol=feasibility_tol)
         self._prefer_general: tuple[tuple[int, int], ...] | None = None
         self._ticks = 0
-        self._zeros: dict[int, tuple[float, ...]] = {}
 
     @property
     def level_backends(self) -> tuple[LevelBackend, ...]:
@@ -253,6 +252,7 @@ class HierarchicalSolver:
         self._stacked.reset()
         self._general.reset()
         self._prefer_general = None
+        self._ticks = 0
 
     def _check(self, levels: Sequence[Level]) -> None:
         n = self.n
@@ -310,31 +310,23 @@ class HierarchicalSolver:
             lams = self._dampings(levels)
             signature = tuple((lv.m, lv.p) for lv in levels)
             st: StackedOutcome | None = None
-            general = True
             if lams is None:
                 self._ticks += 1
                 if self._prefer_general != signature or not self._ticks % _RETRY_REGULAR:
                     guesser = self._guesser
                     guess = (lambda: guesser.solve(levels).x) if guesser is not None else None
                     st = self._stacked.solve(levels, warm=self.warm_start, guess=guess)
-                    general = st is None
-            if general:
+            if st is None:
+                st = self._general.solve(levels, lams, self.warm_start, signature)
                 if lams is None:
-                    lams = self._zeros.get(len(levels))
-                    if lams is None:
-                        lams = self._zeros.setdefault(len(levels), (0.0,) * len(levels))
-                    st = self._general.solve(levels, lams, self.warm_start, signature)
                     self._prefer_general = signature if st is not None else None
-                else:
-                    st = self._general.solve(levels, lams, self.warm_start, signature)
             if st is not None:
                 dt = _perf() - t0
                 path = "stacked-active-set" if any(p for _, p in signature) else "equality"
                 outcome = st
-                ranks = self._general.ranks if general else None
 
                 def stacked_records() -> list[LevelRecord]:
-                    return self._stacked_records(levels, outcome, path, dt, fallback, ranks)
+                    return self._stacked_records(levels, outcome, path, dt, fallback)
 
                 return HierarchySolution(
                     st.x,
@@ -397,13 +389,12 @@ class HierarchicalSolver:
         path: str,
         dt: float,
         fallback: bool,
-        ranks: NDArray[np.int64] | None = None,
     ) -> list[LevelRecord]:
         """Records of a stacked solve; ``dof`` counts the directions taken down to each
         level: the equality rows and held inequality rows on the regular path (independent
         rows), the rank of each level's rows on the general one."""
-        if ranks is not None:
-            taken = ranks.tolist()
+        if st.ranks is not None:
+            taken = st.ranks.tolist()
         else:
             taken = [lv.m for lv in levels]
             for k, _ in st.held:

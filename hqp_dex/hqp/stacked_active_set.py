@@ -82,12 +82,16 @@ class StackedOutcome(NamedTuple):
         rows: The inequality rows held at a bound, as indices into the inequality rows of all
             levels in level order, shape ``(w,)``.
         c_off: Level ``k`` owns the inequality rows ``c_off[k]:c_off[k + 1]``.
+        ranks: The directions each level's rows took (the general path, whose rows may be
+            dependent); ``None`` on the regular path, where they are its equality rows and
+            held rows.
     """
 
     x: FloatArray
     iterations: int
     rows: IntArray
     c_off: tuple[int, ...]
+    ranks: IntArray | None = None
 
     @property
     def held(self) -> tuple[tuple[int, int], ...]:
