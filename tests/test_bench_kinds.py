@@ -1,6 +1,6 @@
 """The benchmark generators of hqp_dex.bench.hierarchies make the structure each kind claims,
-and the benchmark scripts (studies/bench_hqp_kinds.py, studies/bench_ik.py) run on short
-settings. No timing is asserted."""
+and the benchmark scripts (studies/bench_hqp_kinds.py, studies/bench_ik.py,
+studies/bench_hqp_api.py) run on short settings. No timing is asserted."""
 
 from __future__ import annotations
 
@@ -215,3 +215,16 @@ def test_bench_ik_runs_short() -> None:
         p.configuration, p.tasks, settings.dt, solver="daqp", damping=1e-12, limits=p.limits
     )
     assert np.allclose(p.step(target).v, v_ref, rtol=0, atol=1e-12)
+
+
+def test_bench_hqp_api_runs_short(capsys: pytest.CaptureFixture[str]) -> None:
+    """The one-call / levels / diagnostics benchmark prints its three tables; a bad
+    ``--rounds`` is refused."""
+    bench = _load("bench_hqp_api")
+    assert bench.main(["--rounds", "1"]) == 0
+    out = capsys.readouterr().out
+    for row in ("| solve_hierarchy |", "| Level() x 3 |", "| .summary() |"):
+        assert row in out
+    with pytest.raises(SystemExit) as err:
+        bench.main(["--rounds", "0"])
+    assert err.value.code == 2
