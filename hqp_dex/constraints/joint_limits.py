@@ -22,9 +22,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex.constraints.cost import CostValue, Limit, check_gain
+from hqp_dex.exceptions import ModelError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.rows import Bounds, LimitRows
 from hqp_dex.tasks.task import TaskContext
@@ -38,7 +39,8 @@ class JointLimits(Limit):
     """``C_JL`` of eq. (33) over the given joints (default: all active joints).
 
     Args:
-        lower, upper: The safe range ``[q_lo, q_hi]`` [rad].
+        lower, upper: The safe range ``[q_lo, q_hi]`` [rad]: scalars, or one value per joint
+            ``(n_joints,)`` (e.g. a narrower range on some joints).
         k_j, delta: ``k_j`` and ``delta`` of eq. (33).
         joints: The joints (default: all).
         name: Name in logs.
@@ -50,8 +52,8 @@ class JointLimits(Limit):
 
     def __init__(
         self,
-        lower: float,
-        upper: float,
+        lower: float | ArrayLike,
+        upper: float | ArrayLike,
         *,
         k_j: float = 5.0,
         delta: float = 2.0,
@@ -62,9 +64,27 @@ class JointLimits(Limit):
     ) -> None:
         super().__init__(name, weight=weight)
         self.damper_gain = check_gain("joint limits: damper_gain", damper_gain)
-        self.lower, self.upper = float(lower), float(upper)
-        self.k_j, self.delta = float(k_j), float(delta)
         self.joints = None if joints is None else np.asarray(joints, dtype=np.int64)
+        lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+        if (
+            lo.ndim > 1
+            or hi.ndim > 1
+            or (
+                self.joints is not None
+                and any(a.ndim and a.size != self.joints.size for a in (lo, hi))
+            )
+        ):
+            raise ModelError(
+                f"joint limits: lower and upper should be scalars or one value per joint but "
+                f"got shapes {lo.shape} and {hi.shape}"
+            )
+        if not np.all(np.isfinite(lo) & np.isfinite(hi) & (lo < hi)):
+            raise ModelError(
+                f"joint limits: expected finite lower < upper but got {lower!r}, {upper!r}"
+            )
+        self.lower: float | FloatArray = float(lo) if lo.ndim == 0 else lo
+        self.upper: float | FloatArray = float(hi) if hi.ndim == 0 else hi
+        self.k_j, self.delta = float(k_j), float(delta)
 
     def terms(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Per-joint ``c_j`` and ``dc_j/dq_j``."""
@@ -99,7 +119,7 @@ class JointLimits(Limit):
             cols = self.joints
         bounds = Bounds(cols, g * (self.lower - qq), g * (self.upper - qq))
         cost = 0.0
-        if float(qq.min()) <= self.lower or float(qq.max()) > self.upper:
+        if np.any(qq <= self.lower) or np.any(qq > self.upper):
             cost = float(self.terms(ctx.q)[0].sum())
         return LimitRows([bounds], None, cost)
 

@@ -90,15 +90,20 @@ class Scenario(ABC):
     data: ScenarioData = field(repr=False)
 
     @classmethod
-    def load(cls, path: str | Path | None = None) -> Scenario:
-        """Read, validate and build the scenario from ``path`` (default: its shipped file).
+    def load(
+        cls, path: str | Path | None = None, *, overrides: Mapping[str, Any] | None = None
+    ) -> Scenario:
+        """Read, validate and build the scenario from ``path`` (default: its shipped file),
+        with ``overrides`` (dotted path -> value as written in the file) applied before
+        validation (:func:`~hqp_dex.scenario.load_toml`).
 
         Raises:
             ScenarioError: an invalid or inconsistent field (named in the message).
         """
         from hqp_dex.scenario import load_toml
 
-        return cls.from_data(load_toml(cls.default_file if path is None else path, cls.schema))
+        file = cls.default_file if path is None else path
+        return cls.from_data(load_toml(file, cls.schema, overrides=overrides))
 
     @classmethod
     @abstractmethod

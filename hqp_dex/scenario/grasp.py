@@ -134,6 +134,7 @@ CONTROLLER = Table(
         "contact_ticks": Quantity(integer=True, minimum=1),
         "settle_time": Quantity("time", minimum=0.0),
         "velocity_feedforward": Flag(default=False),
+        "acceleration_feedforward": Flag(default=False),
         "approach_depth": Quantity("length", minimum=0.0),
         "contact_speed": positive("velocity"),
         "guard_distance": Quantity("length", minimum=0.0),
@@ -233,9 +234,14 @@ def extended_fingers(
 
 
 def check_safe(
-    state: GraspState, robot: RobotModel, lo: float, hi: float, field: str, src: str
+    state: GraspState,
+    robot: RobotModel,
+    lo: float | FloatArray,
+    hi: float | FloatArray,
+    field: str,
+    src: str,
 ) -> None:
-    """Every joint of ``state`` within the safe range ``[lo, hi]``.
+    """Every joint of ``state`` within the safe range ``[lo, hi]`` (scalars or per joint).
 
     Raises:
         ScenarioError: the first joint outside it (field ``field``).
@@ -243,11 +249,15 @@ def check_safe(
     out = np.flatnonzero((state.q < lo) | (state.q > hi))
     if out.size:
         j = int(out[0])
+        lo_j, hi_j = (
+            float(np.broadcast_to(lo, state.q.shape)[j]),
+            float(np.broadcast_to(hi, state.q.shape)[j]),
+        )
         raise ScenarioError(
             field,
             f"the placed configuration has joint {robot.joint_names[j]} at "
             f"{math.degrees(state.q[j]):.1f} deg, outside the safe range "
-            f"[{math.degrees(lo):g}, {math.degrees(hi):g}] deg",
+            f"[{math.degrees(lo_j):g}, {math.degrees(hi_j):g}] deg",
             src,
         )
 

@@ -12,8 +12,10 @@ Entry points are read once, on the first look-up.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from importlib.metadata import entry_points
 from pathlib import Path
+from typing import Any
 
 from hqp_dex.exceptions import ScenarioError, UnknownNameError
 from hqp_dex.scenario.base import Scenario
@@ -92,12 +94,15 @@ def get(name: str) -> type[Scenario]:
         raise UnknownNameError("scenario", name, known) from None
 
 
-def load_scenario(name: str, path: str | Path | None = None) -> Scenario:
-    """Build the scenario ``name`` from ``path`` (a parameter file of that scenario; default:
-    its shipped file).
+def load_scenario(
+    name: str, path: str | Path | None = None, *, overrides: Mapping[str, Any] | None = None
+) -> Scenario:
+    """Build the scenario ``name`` from ``path`` (a parameter file of that scenario, or a
+    variant of one; default: its shipped file) with ``overrides`` (dotted path -> value as
+    written in the file).
 
     Raises:
         UnknownNameError: no such scenario.
         ScenarioError: an invalid parameter file.
     """
-    return get(name).load(path)
+    return get(name).load(path, overrides=overrides)

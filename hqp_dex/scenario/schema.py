@@ -114,6 +114,7 @@ class TableList:
     min_items: int = 1
     max_items: int | None = None
     doc: str = ""
+    default: Any = REQUIRED  # () for an optional list (absent: no entries)
 
 
 Spec = Quantity | Text | Choice | Flag | Table | TableList
@@ -180,7 +181,12 @@ def _table(data: Any, spec: Table, path: str, source: str, prov: dict[str, str])
             if default is REQUIRED:
                 doc = f" ({sub.doc})" if getattr(sub, "doc", "") else ""
                 raise ScenarioError(p, f"missing required field{doc}", source)
-            out[key] = np.array(default) if isinstance(default, list | tuple) else default
+            if isinstance(sub, TableList):
+                out[key] = list(default)
+            elif isinstance(default, list | tuple):
+                out[key] = np.array(default)
+            else:
+                out[key] = default
             continue
         out[key] = _value(data[key], sub, p, source, prov)
     return out

@@ -16,7 +16,11 @@ from typing import Any, ClassVar
 
 from hqp_dex.problems.exchange import figures as _figures
 from hqp_dex.problems.exchange import summary as _summary
-from hqp_dex.problems.exchange.build import ExchangeSystem, build_exchange
+from hqp_dex.problems.exchange.build import (
+    ExchangeSystem,
+    build_exchange,
+    manipulability_thresholds,
+)
 from hqp_dex.problems.exchange.controllers import (
     PHASES,
     build_controller,
@@ -113,7 +117,7 @@ class ExchangeScenario(ExchangeSystem, GraspScenario):
         return _summary.verdict(self, record, handover=handover)
 
     def figures(self, record: RunRecord, directory: Path) -> list[Path]:
-        w_bar = float(self.data.values["tasks"]["manipulability_threshold"])
+        w_bar = manipulability_thresholds(self.data, len(self.fingers))
         extra = [("manipulability.png", _figures.plot_manipulability(record, w_bar))]
         if "task_names" in record:
             extra.append(("residuals.png", _figures.plot_residuals(record)))
@@ -123,13 +127,17 @@ class ExchangeScenario(ExchangeSystem, GraspScenario):
         return _describe(self, self.name)
 
 
-def load_exchange(path: str | Path | None = None) -> ExchangeScenario:
-    """Read, validate and build the exchange (default: the shipped file).
+def load_exchange(
+    path: str | Path | None = None, *, overrides: Mapping[str, Any] | None = None
+) -> ExchangeScenario:
+    """Read, validate and build the exchange (default: the shipped file; a variant such as
+    ``problems/exchange-stress-joints.toml`` extends it), with ``overrides`` (dotted path ->
+    value as written in the file).
 
     Raises:
         ScenarioError: an invalid field (named in the message).
     """
-    sc = ExchangeScenario.load(path)
+    sc = ExchangeScenario.load(path, overrides=overrides)
     assert isinstance(sc, ExchangeScenario)
     return sc
 

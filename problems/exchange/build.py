@@ -27,7 +27,7 @@ from hqp_dex.surfaces import Ellipse, FourierStarCurve, Surface
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["ExchangeSystem", "build_exchange"]
+__all__ = ["ExchangeSystem", "build_exchange", "manipulability_thresholds", "safe_joint_ranges"]
 
 
 class ExchangeSystem(GraspScene):
@@ -77,7 +77,8 @@ def build_exchange(data: ScenarioData, cls: type[S]) -> S:
     p_o = v["object"]["position"]
     R_o = PLANAR.rotation(np.array([v["object"]["angle"]]))
     grasp = place_grasp(system, p_o, R_o, xi, forces, g["posture"], src)
-    lo, hi = v["tasks"]["safe_joint_range"]
+    lo, hi = safe_joint_ranges(data, robot)
+    manipulability_thresholds(data, n_tips)
     check_safe(grasp, robot, lo, hi, "grasp.posture", src)
     # initial state: holding tips in contact with planned forces, the others at a distance
     holding = holding_tips(data, fingers)
@@ -116,6 +117,62 @@ def build_exchange(data: ScenarioData, cls: type[S]) -> S:
         object_inertia=float(v["object"]["inertia"]),
         gravity=gravity,
     )
+
+
+def safe_joint_ranges(data: ScenarioData, robot: RobotModel) -> tuple[FloatArray, FloatArray]:
+    """The safe range of eq. (33) of every joint [rad], ``(nq,)`` each: ``tasks.safe_joint_range``,
+    except for the joints named in ``tasks.joint_ranges``.
+
+    Raises:
+        ScenarioError: an unknown joint, a joint named twice, or a range with lower >= upper.
+    """
+    v = data.values["tasks"]
+    lo0, hi0 = (float(x) for x in v["safe_joint_range"])
+    if not lo0 < hi0:
+        raise ScenarioError("tasks.safe_joint_range", "expected lower < upper", data.source)
+    lo, hi = np.full(robot.nq, lo0), np.full(robot.nq, hi0)
+    seen: set[str] = set()
+    for k, entry in enumerate(v["joint_ranges"]):
+        name = entry["joint"]
+        field = f"tasks.joint_ranges[{k}]"
+        if name not in robot.joint_names:
+            raise ScenarioError(
+                f"{field}.joint",
+                f"unknown joint {name!r}; expected one of {list(robot.joint_names)}",
+                data.source,
+            )
+        if name in seen:
+            raise ScenarioError(f"{field}.joint", f"joint {name!r} is given twice", data.source)
+        seen.add(name)
+        a, b = (float(x) for x in entry["range"])
+        if not a < b:
+            raise ScenarioError(
+                f"{field}.range", f"expected lower < upper, got {a!r}, {b!r}", data.source
+            )
+        j = robot.joint_names.index(name)
+        lo[j], hi[j] = a, b
+    return lo, hi
+
+
+def manipulability_thresholds(data: ScenarioData, n_fingers: int) -> FloatArray:
+    """``w_bar`` of every finger (eqs. 29-30), ``(N,)``: ``tasks.manipulability_thresholds``
+    if given, else ``tasks.manipulability_threshold`` for all.
+
+    Raises:
+        ScenarioError: not one threshold per finger.
+    """
+    v = data.values["tasks"]
+    per = v["manipulability_thresholds"]
+    if per is None:
+        return np.full(n_fingers, float(v["manipulability_threshold"]))
+    w = np.asarray(per, dtype=np.float64)
+    if w.shape != (n_fingers,):
+        raise ScenarioError(
+            "tasks.manipulability_thresholds",
+            f"expected one value per finger ({n_fingers}) but got {w.size}",
+            data.source,
+        )
+    return w
 
 
 def _build_robot(data: ScenarioData) -> RobotModel:

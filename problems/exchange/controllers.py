@@ -21,7 +21,11 @@ from hqp_dex.control.resolver import Resolver
 from hqp_dex.control.schedule import Phase, PhaseKind, PhaseSchedule
 from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
 from hqp_dex.exceptions import UnknownNameError
-from hqp_dex.problems.exchange.build import ExchangeSystem
+from hqp_dex.problems.exchange.build import (
+    ExchangeSystem,
+    manipulability_thresholds,
+    safe_joint_ranges,
+)
 from hqp_dex.scenario.grasp import build_plant as _build_plant
 from hqp_dex.scenario.grasp import controller_config as _controller_config
 from hqp_dex.sim.plant import Plant
@@ -63,17 +67,26 @@ def build_tasks(sc: ExchangeSystem) -> list[Task]:
         FrictionlessForceResidual(sc.surface, N, gain=v["force_residual_gain"], max_rate=rate),
         FrictionlessMomentResidual(sc.surface, N, gain=v["moment_residual_gain"], max_rate=rate),
     ]
-    w_bar = v["manipulability_threshold"]
+    w_bar = manipulability_thresholds(sc.data, N)
     tasks += [
         Manipulability(
-            f.frame, w_bar, gain=v["manipulability_gain"], margin=h["manipulability_margin"]
+            f.frame,
+            float(w_bar[i]),
+            gain=v["manipulability_gain"],
+            max_rate=v["manipulability_max_rate"],
+            margin=h["manipulability_margin"],
+            damping=h["manipulability_damping"],
         )
-        for f in sc.fingers
+        for i, f in enumerate(sc.fingers)
     ]
     axes = (float(v["palm_surface"][0]), float(v["palm_surface"][1]))
     tasks += [
         PalmDistance(
-            p, axes, gain=v["palm_gain"], damper_gain=h["distance_gain"], margin=h["palm_margin"]
+            p,
+            axes,
+            gain=v["palm_gain"],
+            damper_gain=_damper(h, "palm_damper", "distance_gain"),
+            margin=h["palm_margin"],
         )
         for p in sc.robot.palm_frames
     ]
@@ -86,7 +99,7 @@ def build_limits(sc: ExchangeSystem) -> list[Limit]:
     parameters (``[hqp]``), the chart domains."""
     v = sc.data.values["tasks"]
     h = sc.data.values["hqp"]
-    lo, hi = v["safe_joint_range"]
+    lo, hi = safe_joint_ranges(sc.data, sc.robot)
     return [
         VelocityLimits(
             h["joint_velocity_limit"], h["passive_velocity_limit"], slide=h["slide_rate_limit"]
@@ -97,18 +110,26 @@ def build_limits(sc: ExchangeSystem) -> list[Limit]:
             k_j=v["joint_limit_gain"],
             delta=v["joint_limit_delta"],
             weight=v["joint_limit_weight"],
-            damper_gain=h["limit_gain"],
+            damper_gain=_damper(h, "joint_limit_damper", "limit_gain"),
         ),
         FingerCollision(
             sc.robot.finger_frames,
             d_s=v["collision_distance"],
             k=v["collision_gain"],
             weight=v["collision_weight"],
-            damper_gain=h["distance_gain"],
+            damper_gain=_damper(h, "collision_damper", "distance_gain"),
             margin=h["collision_margin"],
         ),
-        ChartDomains(damper_gain=h["limit_gain"], margin=h["domain_margin"]),
+        ChartDomains(
+            damper_gain=_damper(h, "domain_damper", "limit_gain"), margin=h["domain_margin"]
+        ),
     ]
+
+
+def _damper(h: dict[str, float], key: str, default: str) -> float:
+    """A constraint's own damper gain of ``[hqp]``, or the shared one it defaults to."""
+    v = h[key]
+    return float(h[default] if v is None else v)
 
 
 def build_cost(sc: ExchangeSystem) -> WeightedCostSum:
@@ -125,6 +146,7 @@ def build_supervisor(sc: ExchangeSystem) -> Supervisor:
         C_under=s["C_under"],
         mu=s["mu"],
         k_grad=s["k_grad"],
+        gradient_max_rate=s["gradient_max_rate"],
         period=dt,
         min_dwell=s["min_dwell"],
     )

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 from hqp_dex.contact import analyse_grasp
-from hqp_dex.problems.exchange.build import ExchangeSystem
+from hqp_dex.problems.exchange.build import ExchangeSystem, safe_joint_ranges
 
 __all__ = ["describe"]
 
@@ -27,7 +27,7 @@ def describe(sc: ExchangeSystem, name: str) -> str:
         "",
     ]
 
-    lo_safe, hi_safe = data.get("tasks.safe_joint_range")
+    lo_safe, hi_safe = safe_joint_ranges(data, robot)
     lines.append(f"robot {robot.name!r}: {robot.nq} active joints (revolute about z)")
     lines.append(
         f"  {'joint':<14} {'limits [deg]':>16} {'safe range [deg]':>18} {'grasp q [deg]':>14}"
@@ -35,7 +35,7 @@ def describe(sc: ExchangeSystem, name: str) -> str:
     for j, jn in enumerate(robot.joint_names):
         lines.append(
             f"  {jn:<14} {_deg_range(robot.lower[j], robot.upper[j]):>16} "
-            f"{_deg_range(lo_safe, hi_safe):>18} {math.degrees(sc.grasp.q[j]):>14.1f}"
+            f"{_deg_range(lo_safe[j], hi_safe[j]):>18} {math.degrees(sc.grasp.q[j]):>14.1f}"
         )
     lines.append(f"  palms: {', '.join(robot.palm_frames)}")
     lines.append("")

@@ -42,8 +42,11 @@ def plot_residuals(record: RunRecord) -> plt.Figure:
     return fig
 
 
-def plot_manipulability(record: RunRecord, threshold: float | None = None) -> plt.Figure:
-    """Manipulability of each finger (eq. 29) and the palm-distance tasks ``sigma_P`` (eq. 32),
+def plot_manipulability(
+    record: RunRecord, threshold: float | np.ndarray | None = None
+) -> plt.Figure:
+    """Manipulability of each finger (eq. 29) with its threshold ``w_bar`` (one for all, or
+    one per finger, dashed in its colour) and the palm-distance tasks ``sigma_P`` (eq. 32),
     like Fig. 6."""
     t = record["t"]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
@@ -51,7 +54,12 @@ def plot_manipulability(record: RunRecord, threshold: float | None = None) -> pl
     for i in range(w.shape[1]):
         a1.plot(t, w[:, i], color=COLOURS[i % len(COLOURS)], label=f"finger {i + 1}")
     if threshold is not None:
-        a1.axhline(threshold, color="k", ls="--", lw=1, label="w_bar")
+        w_bar = np.broadcast_to(np.asarray(threshold, dtype=np.float64), (w.shape[1],))
+        if np.all(w_bar == w_bar[0]):
+            a1.axhline(float(w_bar[0]), color="k", ls="--", lw=1, label="w_bar")
+        else:
+            for i, wb in enumerate(w_bar):
+                a1.axhline(float(wb), color=COLOURS[i % len(COLOURS)], ls="--", lw=1)
     a1.set(xlabel="t [s]", ylabel="w", title="manipulability")
     a1.legend(fontsize=8)
     if "task_names" in record:

@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 
 from hqp_dex.control.hqp_stage import TRANSITIONS
-from hqp_dex.scenario import Choice, Quantity, Table, TableList, Text
+from hqp_dex.scenario import Choice, Flag, Quantity, Table, TableList, Text
 from hqp_dex.scenario.grasp import CONTROLLER, FINGERS, INITIAL, PADS, PLANT, SCENARIO, positive
 
 __all__ = ["EXCHANGE_FILE", "SCHEMA"]
@@ -76,6 +76,15 @@ SCHEMA = Table(
             {
                 "manipulability_threshold": positive(),
                 "safe_joint_range": Quantity("angle", shape=(2,)),
+                "joint_ranges": TableList(
+                    Table({"joint": Text(), "range": Quantity("angle", shape=(2,))}),
+                    min_items=0,
+                    default=(),
+                    doc="a safe range of its own for a joint (by name), instead of the common one",
+                ),
+                "manipulability_thresholds": positive(
+                    shape=(None,), default=None, doc="w_bar per finger, instead of the common one"
+                ),
                 "joint_limit_gain": positive(),
                 "joint_limit_delta": positive(),
                 "collision_gain": positive(),
@@ -84,6 +93,7 @@ SCHEMA = Table(
                 "moment_residual_gain": positive("rate"),
                 "equilibrium_max_rate": positive("angular_rate"),
                 "manipulability_gain": positive("rate"),
+                "manipulability_max_rate": positive("angular_rate", default=None),
                 "palm_gain": positive("rate"),
                 "palm_surface": positive("length", shape=(2,)),
                 "joint_limit_weight": positive(),
@@ -96,6 +106,7 @@ SCHEMA = Table(
                 "C_under": Quantity(minimum=0.0),
                 "mu": positive("rate"),
                 "k_grad": Quantity(minimum=0.0),
+                "gradient_max_rate": positive("angular_rate", default=None),
                 "min_dwell": Quantity("time", minimum=0.0),
             }
         ),
@@ -107,7 +118,18 @@ SCHEMA = Table(
                 "distance_gain": Quantity(minimum=0.0, maximum=1.0, exclusive=True),
                 "collision_margin": Quantity("length", minimum=0.0),
                 "manipulability_margin": Quantity(minimum=0.0),
+                "manipulability_damping": Quantity(minimum=0.0, default=0.0),
                 "palm_margin": Quantity(minimum=0.0, default=0.5),
+                # per constraint, the damper gains (default: limit_gain for the joint limits
+                # and chart domains, distance_gain for the collisions and the palm surface)
+                "joint_limit_damper": Quantity(
+                    minimum=0.0, maximum=1.0, exclusive=True, default=None
+                ),
+                "collision_damper": Quantity(
+                    minimum=0.0, maximum=1.0, exclusive=True, default=None
+                ),
+                "palm_damper": Quantity(minimum=0.0, maximum=1.0, exclusive=True, default=None),
+                "domain_damper": Quantity(minimum=0.0, maximum=1.0, exclusive=True, default=None),
                 "domain_margin": Quantity(minimum=0.0, default=1e-3),
                 "slide_rate_limit": positive("angular_rate", default=None),
                 "transition": Choice(TRANSITIONS),
@@ -130,6 +152,16 @@ SCHEMA = Table(
                 "duration": positive("time"),
                 "step": positive("time"),
             }
+        ),
+        "success": Table(
+            {
+                "residuals": Flag(
+                    default=True,
+                    doc="whether success needs eps_f, eps_m below 1 % of their first values",
+                ),
+            },
+            optional=True,
+            doc="the success criteria a variant may relax",
         ),
     }
 )

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hqp_dex.constraints import finger_distances
-from hqp_dex.problems.exchange.build import ExchangeSystem
+from hqp_dex.problems.exchange.build import ExchangeSystem, safe_joint_ranges
 from hqp_dex.problems.exchange.controllers import PHASES
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.scenario import Verdict
@@ -22,7 +22,15 @@ from hqp_dex.tasks import PalmDistance
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["clearance_series", "derived_channels", "metrics", "verdict"]
+__all__ = [
+    "BINDING_BANDS",
+    "clearance_series",
+    "constraint_margins",
+    "constraint_metrics",
+    "derived_channels",
+    "metrics",
+    "verdict",
+]
 
 RESIDUALS = ("eps_f", "eps_m")
 FINAL_ERROR_MAX = 5e-3  # [m] object position error at the end of a successful exchange
@@ -76,6 +84,68 @@ def clearance_series(
     return dist, palm
 
 
+BINDING_BANDS = {
+    "joint_limits": math.radians(0.5),
+    "collision": 5e-3,
+    "palm_surface": 0.02,
+    "manipulability": 0.02,
+}
+"""A constraint *binds* while its margin is below this band (joint limits [rad], fingertip
+distance [m], palm surface ``-F``, manipulability ``w - w_bar``)."""
+
+
+def constraint_margins(
+    sc: ExchangeSystem, q: FloatArray, pose_d: FloatArray, w: FloatArray | None = None
+) -> dict[str, FloatArray]:
+    """Per row of ``q`` ``(n, nq)``, the margin of each constraint (negative: violated):
+    ``joint_limits`` the smallest distance of a joint to its safe range of eq. (33) [rad],
+    ``collision`` the smallest fingertip distance minus ``d_s`` (eqs. 34-35) [m],
+    ``palm_surface`` ``-F`` of the palm deepest into ``S`` (eq. 32), and, given the
+    manipulabilities ``w`` ``(n, N)``, ``manipulability`` the smallest ``w_i - w_bar_i``
+    (eqs. 29-30)."""
+    from hqp_dex.problems.exchange.build import manipulability_thresholds
+
+    lo, hi = safe_joint_ranges(sc.data, sc.robot)
+    dist, palm = clearance_series(sc, q, pose_d)
+    out = {
+        "joint_limits": np.minimum(q - lo, hi - q).min(axis=1),
+        "collision": dist - float(sc.data.values["tasks"]["collision_distance"]),
+        "palm_surface": -palm,
+    }
+    if w is not None:
+        w_bar = manipulability_thresholds(sc.data, w.shape[1])
+        out["manipulability"] = (w - w_bar).min(axis=1)
+    return out
+
+
+def constraint_metrics(sc: ExchangeSystem, record: RunRecord) -> dict[str, dict[str, float]]:
+    """Per constraint: the largest violation and its time integral on the references
+    (``q_d``) and on the plant (``q``), and the time it binds on the references (margin below
+    :data:`BINDING_BANDS`) [s]. Units: those of :func:`constraint_margins` (the integrals
+    times seconds)."""
+    t = record["t"]
+    dt = float(t[1] - t[0]) if t.size > 1 else float(sc.data.values["simulation"]["step"])
+    pose_d = record["object_pose_desired"]
+    w = record["manipulability"]
+    ref = constraint_margins(sc, record["q_d"], pose_d, w)
+    plant = constraint_margins(sc, record["q"], pose_d)
+    out: dict[str, dict[str, float]] = {}
+    for name, m in ref.items():
+        viol = np.maximum(-m, 0.0)
+        entry = {
+            "violation_max_reference": float(viol.max()),
+            "violation_integral_reference": float(viol.sum() * dt),
+            "binding_time_s": float(np.count_nonzero(m < BINDING_BANDS[name]) * dt),
+            "margin_min_reference": float(m.min()),
+        }
+        if name in plant:
+            vp = np.maximum(-plant[name], 0.0)
+            entry["violation_max_plant"] = float(vp.max())
+            entry["violation_integral_plant"] = float(vp.sum() * dt)
+        out[name] = entry
+    return out
+
+
 def metrics(sc: ExchangeSystem, record: RunRecord) -> dict[str, Any]:
     """The section 5.1 quantities of a run.
 
@@ -107,7 +177,7 @@ def metrics(sc: ExchangeSystem, record: RunRecord) -> dict[str, Any]:
             if below.size:
                 val = float(t[below[0]] - t[ok[0]])
         out[f"{key}_time_1e-3_s"] = val
-    lo, hi = sc.data.values["tasks"]["safe_joint_range"]
+    lo, hi = safe_joint_ranges(sc.data, sc.robot)
     for prefix, key in (("", "q"), ("reference_", "q_d")):
         q = record[key]
         margin = np.minimum(q - lo, hi - q)
@@ -118,6 +188,7 @@ def metrics(sc: ExchangeSystem, record: RunRecord) -> dict[str, Any]:
         dist, palm = clearance_series(sc, q, record["object_pose_desired"])
         out[f"{prefix}finger_distance_min_m"] = float(dist.min())
         out[f"{prefix}palm_surface_F_max"] = float(palm.max())
+    out["constraints"] = constraint_metrics(sc, record)
     return out
 
 
@@ -133,13 +204,14 @@ def verdict(sc: ExchangeSystem, record: RunRecord, *, handover: bool) -> Verdict
             f"the object ends {s['object_position_error_final_m'] * 1e3:.2f} mm from its "
             f"desired position (at most {FINAL_ERROR_MAX * 1e3:g} mm)"
         )
+    need_residuals = bool(sc.data.values["success"]["residuals"])
     for key in RESIDUALS:
         if f"{key}_initial" not in s:
             continue
         e0, e1 = s[f"{key}_initial"], s[f"{key}_final"]
         if not (math.isfinite(e0) and math.isfinite(e1)):
             failures.append(f"{key} never applied (the sliding tips never settled)")
-        elif e1 > RESIDUAL_RATIO_MAX * e0:
+        elif need_residuals and e1 > RESIDUAL_RATIO_MAX * e0:
             failures.append(
                 f"{key} fell only to {e1 / e0:.2g} of its initial value "
                 f"(at most {RESIDUAL_RATIO_MAX:g})"
