@@ -106,6 +106,7 @@ class ParallelForcePosition:
         integral_projector: FloatArray | None = None,
         tangential_desired: FloatArray | None = None,
         q_dot_d: FloatArray | None = None,
+        q_ddot_d: FloatArray | None = None,
     ) -> FloatArray:
         """Joint torques [N m], ``(nq,)``.
 
@@ -125,6 +126,9 @@ class ParallelForcePosition:
             q_dot_d: Optional reference joint velocities [rad/s] (the first stage's): the
                 damping then acts on the velocity error ``q_dot_d - q_dot`` (eq. 16 as printed:
                 ``q_dot_d = 0``), which removes the lag of a pure damper on moving references.
+            q_ddot_d: Optional reference joint accelerations [rad/s^2]: the inertial torques
+                ``M(q) q_ddot_d`` (joint-space inertia, armature included) are added, so that
+                the position loops do not have to build up an error to accelerate the joints.
         """
         g = self.gains
         robot = self.robot
@@ -137,6 +141,9 @@ class ParallelForcePosition:
         ref = self._ref
         pin.framesForwardKinematics(model, ref, q_d)
         tau = np.array(grav)
+        if q_ddot_d is not None:
+            M = pin.crba(model, data, q)  # upper triangle
+            tau += np.triu(M) @ q_ddot_d + np.triu(M, 1).T @ q_ddot_d
         o = self.other_joints
         v_err = -q_dot if q_dot_d is None else q_dot_d - q_dot
         tau[o] += g.trunk_kp * (q_d[o] - q[o]) + g.trunk_kd * v_err[o]

@@ -10,7 +10,10 @@ in conflict. Here the same task and constraint objects build, every tick, a hier
 1. **hard**: the rows of every limit (:class:`hqp_dex.constraints.Limit`) and of the hard
    tasks, as one-tick predictions (velocity dampers: a quantity ``g`` that must stay
    ``>= g_min`` obeys ``g_dot >= gain (g_min - g) / T``, so that, to first order,
-   ``g(k+1) - g_min >= (1 - gain) (g(k) - g_min) >= 0``; ``0 < gain <= 1``). The limits'
+   ``g(k+1) - g_min >= (1 - gain) (g(k) - g_min) >= 0``; ``0 < gain <= 1``; each limit and
+   hard task has its own gain: a small one, ``T / gain`` long against the tick, brings a
+   quantity to its bound smoothly, so that a row that starts to bind changes the command
+   gradually). The limits'
    bounds of single columns are merged into one identity block: velocity bounds with the
    dampers of position limits (joint limits of eq. 33 on ``q_d`` itself, exact since the
    references are integrated linearly; chart domains); where a position limit cannot be
@@ -30,7 +33,9 @@ in conflict. Here the same task and constraint objects build, every tick, a hier
    levels above leave free stays below the task's ``max_rate``, a smooth saturation where the
    analytical law clips its command) or inequalities (manipulability
    ``dw_i/dq q_dot >= K_w (w_bar - w_i)``, ``w_i >= w_bar``, eqs. 29-30, near the threshold);
-   consecutive tasks of one ``group`` share a level (the manipulability of every finger).
+   consecutive tasks of one ``group`` share a level (the manipulability of every finger). A
+   task's inequality rows are rate-bounded like its equalities (:meth:`HQPStage._bounded_lower`),
+   and a task's ``damping`` damps its level (the largest of a group's).
 4. **regularisation**: among the lexicographic optima, the one of least weighted norm
    ``q~_dot^T W q~_dot`` (the ``W`` of eq. 15's weighted pseudo-inverse) — the solver's own
    final minimal-norm stage, in the variables ``y = W^(1/2) q~_dot``. No constraint cost and no
@@ -191,6 +196,7 @@ class _LevelSpec:
     C: list[FloatArray] = field(default_factory=list)
     lower: list[FloatArray] = field(default_factory=list)
     upper: list[FloatArray] = field(default_factory=list)
+    damping: float = 0.0  # the largest of its tasks' ``damping``
 
 
 class _Hard(NamedTuple):
@@ -350,6 +356,14 @@ class HQPStage:
         P: FloatArray | None = None  # projector onto what the levels above leave free (y)
         y_acc = velocity / s  # what they command (y): eq. (15) and the free tips, least W-norm
 
+        def free_projector() -> FloatArray:
+            """The projector onto what the levels closed so far leave free (in ``y``)."""
+            nonlocal P
+            if P is None:
+                N = null_projector(J_main, n, w_inv) if main.N is None else main.N
+                P = N * (s[None, :] / s[:, None])  # S^-1 N_W S, S = W^(-1/2)
+            return P
+
         def close_level() -> None:
             """The open level's equality rows, their targets rate-bounded together."""
             nonlocal P, y_acc
@@ -357,9 +371,7 @@ class HQPStage:
                 return
             spec = specs[-1]
             if self._bound_rates:
-                if P is None:
-                    N = null_projector(J_main, n, w_inv) if main.N is None else main.N
-                    P = N * (s[None, :] / s[:, None])  # S^-1 N_W S, S = W^(-1/2)
+                P = free_projector()
                 rates = [t.max_rate for t, _, _ in pending if t.max_rate is not None]
                 rate = min(rates) if rates else None
                 one = len(pending) == 1  # the usual case: no stacking
@@ -390,9 +402,17 @@ class HQPStage:
                 close_level()
                 specs.append(_LevelSpec(task.group or task.name, task.group))
             spec = specs[-1]
+            if task.damping:
+                spec.damping = max(spec.damping, task.damping)
             if r.inequality is not None:
-                spec.C.append(r.inequality.C * s)
-                spec.lower.append(r.inequality.lower)
+                C_y = r.inequality.C * s
+                lower = r.inequality.lower
+                if task.max_rate is not None:
+                    lower = self._bounded_lower(
+                        task.max_rate, C_y, lower, free_projector(), y_acc, s
+                    )
+                spec.C.append(C_y)
+                spec.lower.append(lower)
                 spec.upper.append(r.inequality.upper)
             if r.equality is None:
                 rho[k] = 1.0
@@ -456,9 +476,10 @@ class HQPStage:
                 if spec.C:
                     C_l = np.vstack(spec.C)
                     lo_l, up_l = np.concatenate(spec.lower), np.concatenate(spec.upper)
-                out.append(
-                    Level.unchecked(n, A=A_l, b=b_l, C=C_l, lower=lo_l, upper=up_l, name=spec.name)
-                )
+                lv = Level.unchecked(n, A=A_l, b=b_l, C=C_l, lower=lo_l, upper=up_l, name=spec.name)
+                if spec.damping:
+                    lv.damping = spec.damping
+                out.append(lv)
             return out
 
         sol: HierarchySolution | None = None
@@ -560,7 +581,8 @@ class HQPStage:
         singularity (``R`` small: the task nearly dependent on the rows above) ``alpha``
         shrinks and the velocity stays bounded; a task dependent on the rows above (``R``
         below the rank tolerance relative to ``A_y``) keeps what the levels above do.
-        Inequality rows are not counted (none binds in the exchange's tasks)."""
+        Inequality rows get the same bound on their own (:meth:`_bounded_lower`); they do not
+        reduce the projector of the levels below."""
         R = A_y @ P
         RRt = R @ R.T
         scale = float(np.trace(RRt))
@@ -574,6 +596,42 @@ class HQPStage:
             norm = float(np.linalg.norm(s * du))
             alpha = 1.0 / math.sqrt(1.0 + (norm / max_rate) ** 2) if max_rate > 0 else 0.0
         return done + alpha * (b - done), P - R_pinv @ R, y_acc + alpha * du
+
+    @staticmethod
+    def _bounded_lower(
+        max_rate: float,
+        C_y: FloatArray,
+        lower: FloatArray,
+        P: FloatArray,
+        y_acc: FloatArray,
+        s: FloatArray,
+    ) -> FloatArray:
+        """The lower bounds of a task's inequality rows ``C_y y >= lower``, rate-bounded as
+        :meth:`_bounded_target` bounds an equality's target: for the rows that ask more than
+        the levels above already do (``r = lower - C_y y_acc > 0``), the least-norm velocity
+        that meets them in the directions left free, ``du = (C_y P)^+ r``, sets
+        ``alpha = 1 / sqrt(1 + (|s * du| / max_rate)^2)`` and the bounds become
+        ``C_y y_acc + alpha r``. Near an algorithmic singularity (the rows nearly dependent on
+        the levels above, as the manipulability's gradient becomes when the fingers' motion is
+        taken by the tasks above) the bound relaxes instead of asking an unbounded velocity;
+        a row dependent on the levels above keeps what they do."""
+        done = C_y @ y_acc
+        need = lower - done
+        ask = np.flatnonzero(np.isfinite(need) & (need > 0.0))
+        if not ask.size:
+            return lower
+        out = lower.copy()
+        R = C_y[ask] @ P
+        RRt = R @ R.T
+        scale = float(np.trace(RRt))
+        if scale <= RANK_TOL**2 * max(float(np.sum(C_y[ask] * C_y[ask])), 1e-300):
+            out[ask] = done[ask]
+            return out
+        R_pinv = R.T / float(RRt[0, 0]) if ask.size == 1 else pinv(R, RANK_TOL * math.sqrt(scale))
+        norm = float(np.linalg.norm(s * (R_pinv @ need[ask])))
+        alpha = 1.0 / math.sqrt(1.0 + (norm / max_rate) ** 2) if max_rate > 0 else 0.0
+        out[ask] = done[ask] + alpha * need[ask]
+        return out
 
     def _hard_level(
         self,

@@ -114,6 +114,7 @@ def complete_law(
     grad_C: FloatArray,
     k_grad: float,
     w_inv: FloatArray | None = None,
+    grad_max_rate: float | None = None,
 ) -> tuple[FloatArray, list[FloatArray], FloatArray]:
     """The first-stage velocity of section 4.2.
 
@@ -125,6 +126,11 @@ def complete_law(
         grad_C: ``grad_q~ C_Sigma``, ``(n,)``.
         k_grad: ``k_grad`` of the constraint term.
         w_inv: Diagonal of ``W^-1`` of the weighted pseudo-inverses (``None``: unweighted).
+        grad_max_rate: Optional bound on the norm of the constraint term
+            ``k_grad N(J^A_{m+1}) grad C_Sigma`` (its direction unchanged), as ``max_rate``
+            bounds a task's term: the gradients of eqs. (33)-(35) grow without bound (the
+            collision cost as ``1 / d^3``), and unbounded the term commands whatever velocity
+            they reach.
 
     Returns:
         ``q~_dot`` ``(n,)``, each task's contribution ``rho_h N(J^A_h) J_h^+ K_h e_h``, and the
@@ -153,5 +159,5 @@ def complete_law(
     JA = np.vstack(rows) if rows else np.zeros((0, n))
     N_last = null_projector(JA, n, w_inv)
     if k_grad:
-        qdot -= k_grad * (N_last @ grad_C)
+        qdot -= _bounded(k_grad * (N_last @ grad_C), grad_max_rate)
     return qdot, contributions, N_last

@@ -62,6 +62,9 @@ class SupervisorConfig:
         k_grad: Gain ``k_grad`` of the constraint gradient in the last null space.
         period: Sampling time ``T`` of eq. (20) [s].
         min_dwell: Minimum time a removed task stays out [s] (0: the paper's rule alone).
+        gradient_max_rate: Bound on the norm of the constraint-gradient term [rad/s]
+            (``None``: unbounded, the paper's law; see
+            :func:`~hqp_dex.control.redundancy.complete_law`).
     """
 
     C_bar: float
@@ -70,6 +73,7 @@ class SupervisorConfig:
     k_grad: float
     period: float
     min_dwell: float = 0.0
+    gradient_max_rate: float | None = None
 
     def __post_init__(self) -> None:
         if not self.C_under < self.C_bar:
@@ -85,6 +89,9 @@ class SupervisorConfig:
             raise ModelError(f"k_grad should be finite and non-negative but got {self.k_grad!r}")
         if not self.min_dwell >= 0:
             raise ModelError(f"min_dwell should be >= 0 but got {self.min_dwell!r}")
+        r = self.gradient_max_rate
+        if r is not None and not (math.isfinite(r) and r > 0):
+            raise ModelError(f"gradient_max_rate should be finite and > 0 but got {r!r}")
 
 
 @dataclass
@@ -190,7 +197,9 @@ class Supervisor:
                 for k, (task, v) in enumerate(zip(self.tasks, values, strict=True))
                 if v is not None
             ]
-            qdot, contrib, _ = complete_law(J_main, main_velocity, terms, grad, cfg.k_grad, w_inv)
+            qdot, contrib, _ = complete_law(
+                J_main, main_velocity, terms, grad, cfg.k_grad, w_inv, cfg.gradient_max_rate
+            )
             fading = sum(
                 (c for c, tm in zip(contrib, terms, strict=True) if not tm.in_stack), np.zeros(n)
             )

@@ -81,6 +81,11 @@ class ControllerConfig:
             slide contact points wait for it.
         velocity_feedforward: Whether the second stage damps the velocity error
             ``q_dot_d - q_dot`` rather than ``q_dot`` alone (see ``ParallelForcePosition``).
+        acceleration_feedforward: Whether the second stage adds the inertial torques
+            ``M(q) q_ddot_d`` of the first stage's commanded acceleration (the change of its
+            command over the tick, ``(q_dot_d(k) - q_dot_d(k-1)) / dt``; eq. 16 has none), so
+            that the joints follow the references when the command changes (a constraint that
+            starts to bind, a task that enters) instead of lagging by ``M q_ddot / K``.
         approach_depth: How far beyond the surface (pad compression) the approach aims, so
             that the tips touch while still moving [m].
         min_force: Lower bound of the planned forces of the holding tips [N].
@@ -99,6 +104,7 @@ class ControllerConfig:
     contact_ticks: int = 3
     settle_time: float = 0.0
     velocity_feedforward: bool = False
+    acceleration_feedforward: bool = False
     approach_depth: float = 2e-3
     min_force: float = 2.0
     gains: ForcePositionGains = field(default_factory=ForcePositionGains)
@@ -241,6 +247,8 @@ class TwoStageController:
         self._joined = np.full(self.N, -np.inf)
         self._f_transfer_start = self.nominal.copy()
         self._ft_transfer_start = np.zeros(self.N)
+        self._qdot_d_prev = np.zeros(robot.nq)  # the last command (acceleration feedforward)
+        self._qddot_d = np.zeros(robot.nq)
 
     def _initial_modes(self) -> list[TipMode]:
         """The holding tips in the grasp, the others approaching."""
@@ -293,6 +301,7 @@ class TwoStageController:
         self.events = []
         self._touching[:] = 0
         self._joined[:] = np.where(self.in_grasp, 0.0, -np.inf)
+        self._qdot_d_prev[:] = 0.0
         self.second.reset()
         if self.resolver is not None:
             self.resolver.reset()
@@ -385,6 +394,13 @@ class TwoStageController:
             self._w[i] = manipulability(self.robot, f.frame)[0]
         self.clik.integrate(qtd, dt)
         # 5. second stage
+        qddot_d = None
+        if cfg.acceleration_feedforward:
+            nq = self.robot.nq
+            np.subtract(qtd[:nq], self._qdot_d_prev, out=self._qddot_d)
+            self._qddot_d /= dt
+            self._qdot_d_prev[:] = qtd[:nq]
+            qddot_d = self._qddot_d
         tau = self.second.torques(
             q,
             q_dot,
@@ -397,6 +413,7 @@ class TwoStageController:
             integral_projector=self._integral_projector(),
             tangential_desired=self.tangential_desired,
             q_dot_d=qtd[: self.robot.nq] if cfg.velocity_feedforward else None,
+            q_ddot_d=qddot_d,
         )
         self.events += events
         self.t = t + dt

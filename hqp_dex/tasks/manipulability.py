@@ -55,6 +55,7 @@ class Manipulability(Task):
         frame: The finger frame.
         threshold: ``w_bar`` (paper: 2.55).
         margin: In a hierarchy of QPs, the row exists when ``w < w_bar + margin``.
+        damping: In a hierarchy of QPs, the damping of its level (:attr:`Task.damping`).
     """
 
     equation = "eqs. (29)-(31)"
@@ -69,8 +70,14 @@ class Manipulability(Task):
         gain: float = 1.0,
         max_rate: float | None = None,
         margin: float = 0.5,
+        damping: float = 0.0,
     ) -> None:
         super().__init__(name or f"manipulability_{frame}", 1, gain=gain, max_rate=max_rate)
+        if not (math.isfinite(damping) and damping >= 0.0):
+            raise ModelError(
+                f"manipulability: damping should be finite and >= 0 but got {damping!r}"
+            )
+        self.damping = float(damping)
         self.frame = frame
         self.threshold = float(threshold)
         if not (math.isfinite(margin) and margin >= 0.0):

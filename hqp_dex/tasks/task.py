@@ -117,11 +117,17 @@ class Task(ABC):
             instead of in its place in the stack (the analytical law ignores it).
         group: In a hierarchy of QPs, consecutive tasks of the same group share one level
             (named after the group); ``None``: a level of its own, named after the task.
+        damping: In a hierarchy of QPs, the Levenberg-Marquardt damping ``lambda`` of the
+            task's level (the largest of a group's; 0: none), in the variables of the stage
+            (``y = W^(1/2) q~_dot``): near an algorithmic singularity the level trades its
+            residual against ``lambda^2 |y|^2`` instead of asking an unbounded velocity (see
+            :class:`~hqp_dex.hqp.HierarchicalSolver` for the definition).
     """
 
     equation: str = ""
     hard: bool = False
     group: str | None = None
+    damping: float = 0.0
 
     def __init__(
         self,
