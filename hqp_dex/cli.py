@@ -52,6 +52,31 @@ class ArgumentError(HqpDexError, ValueError):
         self.argument = argument
 
 
+SET_HELP = (
+    "set a parameter of the scenario file by its dotted path, the value as in the file "
+    "(TOML; a bare word or a quantity with its unit is read as a string), e.g. "
+    "--set tasks.collision_distance='40 cm' (repeatable)"
+)
+
+
+def _overrides(items: Sequence[str]) -> dict[str, object]:
+    """``--set KEY=VALUE`` arguments as overrides of the scenario file."""
+    import tomllib
+
+    out: dict[str, object] = {}
+    for item in items:
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ArgumentError("--set", f"expected KEY=VALUE but got {item!r}")
+        try:
+            value: object = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()  # '40 cm', a word: the string the file would hold
+        out[key] = value
+    return out
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hqp-dex",
@@ -62,6 +87,7 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("describe", help="print the model of a scenario")
     d.add_argument("scenario", help="scenario name (see 'hqp-dex list')")
     d.add_argument("--scenario-file", default=None, help="a parameter file of that scenario")
+    d.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     r = sub.add_parser("run", help="simulate a scenario in closed loop and write its outputs")
     r.add_argument("scenario", help="scenario name (see 'hqp-dex list')")
     r.add_argument(
@@ -75,6 +101,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--scenario-file", default=None, help="a parameter file of that scenario to use instead"
     )
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     r.add_argument("--duration", default=None, help="simulated time [s] (default: the run's)")
     r.add_argument("--seed", default=None, help="sensor-noise seed (default: the scenario's)")
     r.add_argument(
@@ -287,7 +314,8 @@ def _list() -> str:
 def _describe(args: argparse.Namespace) -> str:
     from hqp_dex.scenario import load_scenario
 
-    return load_scenario(args.scenario, args.scenario_file).describe()
+    file = _scenario_file(args.scenario_file)
+    return load_scenario(args.scenario, file, overrides=_overrides(args.set)).describe()
 
 
 def _scenario_file(text: str | None) -> Path | None:
@@ -325,7 +353,8 @@ def _run(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
     cls = get(args.scenario)  # an unknown name fails here, before anything is built
     if args.out is not None:
         _out(args.out, Path())
-    sc = cls.load(_scenario_file(args.scenario_file))
+    overrides = _overrides(args.set)
+    sc = cls.load(_scenario_file(args.scenario_file), overrides=overrides)
     choices = sc.controllers()
     controller = sc.default_controller if args.controller is None else args.controller
     if controller not in choices:

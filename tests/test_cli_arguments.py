@@ -275,3 +275,44 @@ def test_an_error_during_the_run_is_a_failed_run_not_a_bad_argument(workdir, cap
     err = capsys.readouterr().err.splitlines()
     assert code == 1 and len(err) == 1
     assert err[0].startswith("hqp-dex: error after the simulation started")
+
+
+# ------------------------------------------------------------------ --set
+
+
+@pytest.mark.parametrize(
+    ("value", "says"),
+    [
+        ("tasks", "--set: expected KEY=VALUE"),
+        ("=3", "--set: expected KEY=VALUE"),
+        ("tasks.colision_distance=0.4", "'tasks.colision_distance'"),
+        ("tasks.collision_distance=40 kg", "'tasks.collision_distance'"),
+        ("tasks.joint_limit_weight.x=1", "is a value, not a table"),
+    ],
+)
+def test_a_bad_set_is_refused(value, says, workdir, capsys, no_simulation):
+    line = _refused(["--set", value], workdir, capsys, no_simulation)
+    assert says in line
+
+
+def test_set_changes_the_scenario_of_run_and_describe(workdir, capsys, no_simulation):
+    assert main(["describe", "exchange", "--set", "tasks.collision_distance=40 cm"]) == 0
+    text = capsys.readouterr().out
+    assert re.search(r"collision_distance\s+0\.4 m", text)
+    # a quoted TOML string, an array, a number: each as it would be written in the file
+    with pytest.raises(_Started):
+        main(
+            [
+                "run",
+                "exchange",
+                "--set",
+                'tasks.palm_surface="[3.0, 0.64] m"',
+                "--set",
+                "tasks.manipulability_thresholds=[2.55, 2.55, 2.55, 3.86]",
+                "--set",
+                "hqp.manipulability_damping=0.2",
+            ]
+        )
+    sc = no_simulation[0][0]
+    assert sc.data.get("tasks.palm_surface") == pytest.approx([3.0, 0.64])
+    assert sc.data.get("hqp.manipulability_damping") == 0.2
