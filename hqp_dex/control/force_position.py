@@ -86,6 +86,8 @@ class ParallelForcePosition:
         self.other_joints = np.setdiff1d(np.arange(robot.nq), fj)
         self.integral = np.zeros(len(self.tips))
         self._ref = robot.model.createData()
+        self._inertial = robot.model.createData()  # the inertial feedforward's own
+        self._zeros = np.zeros(robot.model.nv)
         self._fids = [robot.frame_id(t) for t in self.tips]
         self._pids = [robot.frame_id(p) for p in self.palm_of]
 
@@ -141,9 +143,9 @@ class ParallelForcePosition:
         ref = self._ref
         pin.framesForwardKinematics(model, ref, q_d)
         tau = np.array(grav)
-        if q_ddot_d is not None:
-            M = pin.crba(model, data, q)  # upper triangle
-            tau += np.triu(M) @ q_ddot_d + np.triu(M, 1).T @ q_ddot_d
+        if q_ddot_d is not None:  # M(q) q_ddot_d = rnea(q, 0, q_ddot_d) - g(q), one pass
+            tau += pin.rnea(model, self._inertial, q, self._zeros, q_ddot_d)
+            tau -= grav
         o = self.other_joints
         v_err = -q_dot if q_dot_d is None else q_dot_d - q_dot
         tau[o] += g.trunk_kp * (q_d[o] - q[o]) + g.trunk_kd * v_err[o]
