@@ -334,9 +334,9 @@ def test_a_forced_infeasible_tick_in_the_exchange_is_logged_and_the_run_goes_on(
     plant = build_plant(sc)
     stage = ctrl.resolver
     assert isinstance(stage, HQPStage)
-    # push one reference joint beyond the safe range: with the velocity bound it cannot be
-    # brought back within a tick
-    ctrl.clik.state.q[0] = LIMIT + 0.2
+    # push one reference joint beyond the safe range, so far that its damper (gain 0.02 of
+    # the exchange: 10 1/s times the excess) asks for more than the 2 rad/s velocity bound
+    ctrl.clik.state.q[0] = LIMIT + 0.5
     for _ in range(20):
         tau, info = ctrl.tick(plant.q.copy(), plant.v.copy(), plant.measure_normal_forces(), DT)
         assert np.all(np.isfinite(tau)) and np.all(np.isfinite(info.qtilde_dot))
