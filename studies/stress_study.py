@@ -126,6 +126,14 @@ def binding_mask(sc: Any, record: RunRecord) -> tuple[dict[str, np.ndarray], np.
     return m, binds
 
 
+RES = ("eps_f", "eps_m")
+
+
+def _num(v: Any) -> float:
+    """A summary value as a float (``null`` in a record read back, ``None``: NaN)."""
+    return math.nan if v is None else float(v)
+
+
 def run_metrics(sc: Any, record: RunRecord) -> dict[str, Any]:
     """The study's figures of merit of one run."""
     s = record.summary
@@ -134,10 +142,7 @@ def run_metrics(sc: Any, record: RunRecord) -> dict[str, Any]:
     fs = np.asarray(record["first_stage_time"]) * 1e6
     fs_b = fs[binds] if binds.any() else np.array([math.nan])
     bound = {k: v for k, v in cons.items() if v["binding_time_s"] > 0.0}
-    ratio = {
-        key: s.get(f"{key}_final", math.nan) / s.get(f"{key}_initial", math.nan)
-        for key in ("eps_f", "eps_m")
-    }
+    ratio = {key: _num(s.get(f"{key}_final")) / _num(s.get(f"{key}_initial")) for key in RES}
     return {
         "success": bool(s["success"]),
         "verdict": s["verdict"],
