@@ -21,7 +21,8 @@ Outputs (in ``--out``, default ``studies/results/stress``):
 * ``<scenario>/table.md``: one table per scenario (metrics x controllers);
 * ``<scenario>/margins.png``: each constraint's margin over time with its bound (0) and the
   supervisor's removals and re-insertions; ``<scenario>/qdot.png``: commanded-velocity jumps;
-  ``<scenario>/errors.png``: object and force errors, contacts.
+  ``<scenario>/errors.png``: object and force errors, contacts; ``<scenario>/residuals.png``:
+  ``eps_f``, ``eps_m``.
 
 Usage::
 
@@ -92,18 +93,41 @@ def label(path: Path) -> str:
     return "nominal" if stem == "exchange" else stem.removeprefix("exchange-stress-")
 
 
-def time_out_of_stack(summary: dict[str, Any], end: float) -> float:
-    """Total time [s] tasks spent out of the stack after a removal by the supervisor
-    (eq. 21) until their re-insertion (eq. 24) or the end of the run."""
-    out: dict[str, float] = {}
-    total = 0.0
+def time_out_of_stack(
+    summary: dict[str, Any], t: np.ndarray, applicable: dict[str, np.ndarray] | None = None
+) -> dict[str, float]:
+    """Per task, the time [s] it spent out of the stack after a removal by the supervisor
+    (eq. 21) until its re-insertion (eq. 24) or the end of the run, counting only the ticks
+    ``t`` where the task is applicable (``applicable``: task -> mask; default: always; the
+    equilibrium tasks, for instance, no longer exist after the transfer)."""
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    intervals: dict[str, list[tuple[float, float]]] = {}
+    start: dict[str, float] = {}
     for e in summary.get("task_events", []):
         reason = str(e.get("reason", ""))
         if e.get("kind") == "removed" and reason.startswith("eq. (21)"):
-            out[e["task"]] = float(e["t"])
-        elif e.get("kind") == "inserted" and e.get("task") in out:
-            total += float(e["t"]) - out.pop(e["task"])
-    return total + sum(end - t0 for t0 in out.values())
+            start[e["task"]] = float(e["t"])
+        elif e.get("kind") == "inserted" and e.get("task") in start:
+            intervals.setdefault(e["task"], []).append((start.pop(e["task"]), float(e["t"])))
+    for task, t0 in start.items():
+        intervals.setdefault(task, []).append((t0, math.inf))
+    out = {}
+    for task, spans in intervals.items():
+        mask = np.zeros(t.size, dtype=bool)
+        for a, b in spans:
+            mask |= (t >= a) & (t < b)
+        if applicable is not None and task in applicable:
+            mask &= applicable[task]
+        out[task] = float(np.count_nonzero(mask) * dt)
+    return out
+
+
+def applicable_masks(record: RunRecord) -> dict[str, np.ndarray]:
+    """Per task, the ticks where it exists (its recorded value is not NaN)."""
+    if "task_names" not in record:
+        return {}
+    sig = np.asarray(record["task_sigma"])
+    return {str(n): ~np.isnan(sig[:, k]) for k, n in enumerate(record["task_names"])}
 
 
 def removal_events(summary: dict[str, Any]) -> list[tuple[float, str, str]]:
@@ -142,6 +166,7 @@ def run_metrics(sc: Any, record: RunRecord) -> dict[str, Any]:
     fs = np.asarray(record["first_stage_time"]) * 1e6
     fs_b = fs[binds] if binds.any() else np.array([math.nan])
     bound = {k: v for k, v in cons.items() if v["binding_time_s"] > 0.0}
+    out = time_out_of_stack(s, np.asarray(record["t"]), applicable_masks(record))
     ratio = {key: _num(s.get(f"{key}_final")) / _num(s.get(f"{key}_initial")) for key in RES}
     return {
         "success": bool(s["success"]),
@@ -160,7 +185,8 @@ def run_metrics(sc: Any, record: RunRecord) -> dict[str, Any]:
         "force_error_max_N": s["force_error_max_N"],
         "qdot_jump_max": s["qdot_jump_max"],
         "hard_violation_max": s.get("hard_violation_max"),
-        "out_of_stack_s": time_out_of_stack(s, float(record["t"][-1])),
+        "out_of_stack_s": sum(out.values()),
+        "out_of_stack": ", ".join(f"{k} {v:.2f} s" for k, v in out.items() if v > 0) or "none",
         "eps_f_ratio": ratio["eps_f"],
         "eps_m_ratio": ratio["eps_m"],
         "first_stage_median_us": float(np.median(fs)),
@@ -185,7 +211,7 @@ ROWS: list[tuple[str, str, str]] = [
     ("force error max [N]", "force_error_max_N", ".1f"),
     ("largest q_dot jump at a switch [rad/s]", "qdot_jump_max", ".4f"),
     ("hard-level violation max (HQP)", "hard_violation_max", ".1e"),
-    ("time tasks spent out of the stack [s]", "out_of_stack_s", ".2f"),
+    ("time out of the stack after a removal (eq. 21), while applicable", "out_of_stack", "s"),
     ("eps_f end of phase 1 / first", "eps_f_ratio", ".1e"),
     ("eps_m end of phase 1 / first", "eps_m_ratio", ".1e"),
     ("first-stage median, all ticks [us]", "first_stage_median_us", ".0f"),
@@ -222,7 +248,7 @@ SUMMARY_COLUMNS: list[tuple[str, str, str]] = [
     ("contacts lost", "contacts_lost", "d"),
     ("object err max [mm]", "object_error_max_mm", ".1f"),
     ("q_dot jump max [rad/s]", "qdot_jump_max", ".3f"),
-    ("tasks out [s]", "out_of_stack_s", ".2f"),
+    ("tasks out, sum [s]", "out_of_stack_s", ".2f"),
     ("1st stage binding median/p99 [us]", "", ""),
 ]
 
@@ -279,6 +305,23 @@ def plot_margins(sc: Any, runs: dict[str, RunRecord], path: Path) -> None:
             ax.set_ylim(max(lo, -span), min(hi, 4 * span))
     axes[0].legend(fontsize=7)
     fig.suptitle("margins (references solid, plant dotted; grey: binding band)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_residuals(runs: dict[str, RunRecord], path: Path) -> None:
+    """The unit residuals ``eps_f``, ``eps_m`` (eqs. 25-28) of every run."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharex=True)
+    for ax, key in zip(axes, RES, strict=True):
+        for ctrl, r in runs.items():
+            if key in r:
+                style = {"color": COLORS.get(ctrl), "ls": STYLES.get(ctrl, "-"), "label": ctrl}
+                ax.semilogy(r["t"], r[key], lw=0.9, **style)
+        ax.set_title(f"{key} (eqs. 25-28)", fontsize=9)
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -395,6 +438,7 @@ def main(argv: list[str] | None = None) -> int:
         (d / "table.md").write_text(scenario_table(all_results[label(f)]))
         plot_margins(scenes[f], runs[f], d / "margins.png")
         plot_qdot(runs[f], d / "qdot.png")
+        plot_residuals(runs[f], d / "residuals.png")
         plot_errors(runs[f], d / "errors.png")
     md = summary_table(all_results)
     (args.out / "summary.md").write_text(md)

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+import numpy as np
 import pytest
 
 from hqp_dex.problems.exchange import EXCHANGE_FILE, load_exchange, run_exchange
@@ -33,8 +34,13 @@ def test_time_out_of_stack_counts_supervisor_removals_until_reinsertion():
         {"t": 2.5, "task": "a", "kind": "inserted", "reason": "eq. (24): predicted ..."},
         {"t": 3.0, "task": "b", "kind": "inserted", "reason": "applicable"},
     ]
-    # a: 1.5 s out; b: not the supervisor's; c: out from 2 s to the end (4 s)
-    assert study.time_out_of_stack({"task_events": ev}, 4.0) == pytest.approx(1.5 + 2.0)
+    t = np.arange(0.0, 4.0, 0.002)
+    # a: 1.5 s out; b: not the supervisor's; c: out from 2 s to the end (4 s), or only until
+    # it stops being applicable at 3 s
+    out = study.time_out_of_stack({"task_events": ev}, t)
+    assert out == pytest.approx({"a": 1.5, "c": 2.0})
+    out = study.time_out_of_stack({"task_events": ev}, t, {"c": t < 3.0})
+    assert out == pytest.approx({"a": 1.5, "c": 1.0})
     assert [(t, k) for t, k, _ in study.removal_events({"task_events": ev})] == [
         (1.0, "removed"),
         (2.0, "removed"),
@@ -56,7 +62,7 @@ def test_tables_and_figures_from_records(repo_tmp):
     assert "| metric | projection | hqp |" in table and "| contacts lost | 0 | 0 |" in table
     summary = (repo_tmp / "summary.md").read_text()
     assert "| nominal | projection |" in summary and "| nominal | hqp |" in summary
-    for name in ("margins.png", "qdot.png", "errors.png"):
+    for name in ("margins.png", "qdot.png", "errors.png", "residuals.png"):
         assert (repo_tmp / "nominal" / name).stat().st_size > 1000
     assert (repo_tmp / "summary.csv").read_text().startswith("scenario,controller,success")
 
