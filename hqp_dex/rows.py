@@ -46,11 +46,18 @@ class Equality:
 @dataclass(frozen=True, slots=True)
 class Inequality:
     """Inequality rows ``lower <= C q~_dot <= upper``: ``C`` ``(p, n)``, bounds ``(p,)``
-    (infinite where one-sided)."""
+    (infinite where one-sided).
+
+    ``keys`` (optional, ``(p,)``) names each row for the ticks it exists (e.g. the couple of
+    fingertips a collision row is for): a hierarchy then knows when a row *first appears*
+    and can bring it in without a step in the command (the HQP stage eases its bound in from
+    the previous command, :attr:`~hqp_dex.control.hqp_stage.HQPStageConfig.row_entry_time`).
+    Rows without keys are taken as they are."""
 
     C: FloatArray
     lower: FloatArray
     upper: FloatArray
+    keys: tuple[str, ...] | None = None
 
     @property
     def p(self) -> int:

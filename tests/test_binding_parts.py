@@ -12,12 +12,13 @@ import pytest
 from conftest import one_finger_gripper
 from fd import central_diff
 
-from hqp_dex.constraints import JointLimits, VelocityLimits
+from hqp_dex.constraints import JointLimits, Limit, VelocityLimits
 from hqp_dex.control import ForcePositionGains
 from hqp_dex.control.force_position import ParallelForcePosition
 from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
 from hqp_dex.control.resolver import MainTask
 from hqp_dex.exceptions import ModelError
+from hqp_dex.rows import Inequality, LimitRows
 from hqp_dex.tasks import JointPosition, TaskContext
 
 DT = 0.002
@@ -161,3 +162,72 @@ def test_acceleration_feedforward_adds_the_inertial_torques(exchange, rng):
         robot.model, data, q, np.zeros(robot.nq), np.zeros(robot.nq)
     )
     np.testing.assert_allclose(tau1 - tau0, Ma, rtol=1e-10, atol=1e-10)
+
+
+# ----------------------------------------------------------------- rows that appear binding
+
+
+class _Cap(Limit):
+    """From when ``on`` is set, the row ``q_dot_0 <= 0.2``: a limit that appears where it
+    binds (the command was ~1 rad/s)."""
+
+    def __init__(self, keys: tuple[str, ...] | None) -> None:
+        super().__init__("cap")
+        self.on = False
+        self.keys = keys
+
+    def rows(self, ctx: TaskContext, period: float) -> LimitRows:
+        if not self.on:
+            return LimitRows()
+        C = np.zeros((1, ctx.n))
+        C[0, 0] = 1.0
+        return LimitRows([], Inequality(C, np.array([-np.inf]), np.array([0.2]), self.keys))
+
+
+def _cap_run(
+    keys: tuple[str, ...] | None, off_again: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    robot = one_finger_gripper(math.radians(150))
+    A = JointPosition([0], [1.5], name="A", gain=1.0)
+    cap = _Cap(keys)
+    stage = HQPStage(
+        [A],
+        [VelocityLimits(2.0, 2.0), JointLimits(-2.5, 2.5), cap],
+        HQPStageConfig(period=DT, row_entry_time=0.05),
+        robot,
+        sizes=[robot.nq],
+    )
+    q = np.zeros(4)
+    ts, qd = [], []
+    for k in range(500):
+        t = k * DT
+        # on from tick 100; with off_again, off from 200 to 300 and on again
+        cap.on = k >= 100 and not (off_again and 200 <= k < 300)
+        robot.update(q)
+        ctx = TaskContext.build(robot, q, np.zeros((1, 2)), (), (), np.zeros(2), np.eye(2))
+        tick = stage.step(t, ctx, MainTask(np.zeros((0, 4)), np.zeros(4)))
+        q = q + DT * tick.qdot
+        ts.append(t)
+        qd.append(tick.qdot[0])
+    return np.array(ts), np.array(qd)
+
+
+def test_a_row_that_appears_binding_is_eased_in_without_a_step():
+    t, raw = _cap_run(None)
+    jump_raw = np.abs(np.diff(raw))[99]
+    assert raw[99] > 0.8 and jump_raw > 0.6  # without keys: the step the row asks at once
+    t, eased = _cap_run(("cap",))
+    np.testing.assert_array_equal(eased[:100], raw[:100])  # identical before it appears
+    steps = np.abs(np.diff(eased[95:]))
+    assert steps.max() <= 0.05  # the same row, eased in over row_entry_time = 50 ms
+    # the hard row holds once the entry is over (taken whole after ln(1000) time constants)
+    over = t >= 0.2 + 0.05 * math.log(1000.0) + DT
+    assert over.sum() > 10 and np.all(eased[over] <= 0.2 + 1e-9)
+
+
+def test_a_row_that_leaves_and_comes_back_is_eased_in_again():
+    _, eased = _cap_run(("cap",), off_again=True)
+    # off from tick 200 to 300: the command climbs back, and at 300 the row eases in again
+    assert eased[299] > 0.5
+    assert np.abs(np.diff(eased[295:400])).max() <= 0.05
+    assert np.all(eased[300 + 175 :] <= 0.2 + 1e-9)

@@ -88,9 +88,16 @@ class FingerCollision(Limit):
         """Distances ``d_ii'`` [m] ``(p,)`` and their gradients ``d d_ii' / d q`` ``(p, nq)`` of
         the couples closer than ``within`` [m] (``inclusive``: or at it), at the robot's
         current configuration: the one computation of eqs. (34)-(35)'s distances."""
+        _, dist, rows = self._near(robot, within, inclusive)
+        return dist, rows
+
+    def _near(
+        self, robot: RobotModel, within: float, inclusive: bool
+    ) -> tuple[list[tuple[int, int]], FloatArray, FloatArray]:
+        """The couples closer than ``within``, their distances and gradients."""
         d = robot.space.dim_p
         pts = [robot.frame_pose(f)[0] for f in self.frames]
-        dist, rows = [], []
+        near, dist, rows = [], [], []
         for a, b in self.pairs:
             r = pts[a] - pts[b]
             n = float(np.linalg.norm(r))
@@ -98,17 +105,18 @@ class FingerCollision(Limit):
                 continue
             Ja = robot.frame_jacobian(self.frames[a])[:d]
             Jb = robot.frame_jacobian(self.frames[b])[:d]
+            near.append((a, b))
             dist.append(n)
             rows.append(r @ (Ja - Jb) / max(n, 1e-12))
         if not rows:
-            return np.zeros(0), np.zeros((0, robot.nq))
-        return np.array(dist), np.vstack(rows)
+            return [], np.zeros(0), np.zeros((0, robot.nq))
+        return near, np.array(dist), np.vstack(rows)
 
     def rows(self, ctx: TaskContext, period: float) -> LimitRows:
         """Damper rows ``d_dot >= gain (d_s - d) / T`` of the couples within ``d_s + margin``
         and the cost ``C_CA`` of those within ``d_s``."""
         robot = ctx.robot
-        dist, G = self.distance_rows(robot, self.d_s + self.margin)
+        couples, dist, G = self._near(robot, self.d_s + self.margin, False)
         if not dist.size:
             return LimitRows()
         R = np.zeros((dist.size, ctx.n))
@@ -116,4 +124,5 @@ class FingerCollision(Limit):
         near = dist[dist <= self.d_s]
         cost = float(np.sum(self.k * (self.d_s - near) / near**2))
         lower = self.damper_gain * (self.d_s - dist) / period
-        return LimitRows([], Inequality(R, lower, np.full(dist.size, np.inf)), cost)
+        keys = tuple(f"{self.name}:{self.frames[a]}-{self.frames[b]}" for a, b in couples)
+        return LimitRows([], Inequality(R, lower, np.full(dist.size, np.inf), keys), cost)

@@ -13,7 +13,9 @@ in conflict. Here the same task and constraint objects build, every tick, a hier
    ``g(k+1) - g_min >= (1 - gain) (g(k) - g_min) >= 0``; ``0 < gain <= 1``; each limit and
    hard task has its own gain: a small one, ``T / gain`` long against the tick, brings a
    quantity to its bound smoothly, so that a row that starts to bind changes the command
-   gradually). The limits'
+   gradually; a row that first appears where it already binds, one whose keys name it
+   (:class:`~hqp_dex.rows.Inequality`), is eased in from the previous command over
+   ``row_entry_time``). The limits'
    bounds of single columns are merged into one identity block: velocity bounds with the
    dampers of position limits (joint limits of eq. 33 on ``q_d`` itself, exact since the
    references are integrated linearly; chart domains); where a position limit cannot be
@@ -132,6 +134,12 @@ class HQPStageConfig:
         mu: ``mu`` of the activations [1/s] (the paper's transition rate).
         solver: Backend of :class:`~hqp_dex.hqp.HierarchicalSolver`.
         strategy: Its strategy (``"auto"``, ``"cascade"`` or ``"qp"``).
+        row_entry_time: Time constant [s] with which an inequality row that first appears
+            (one with a key, :class:`~hqp_dex.rows.Inequality`) is brought in: its bound starts
+            at what the previous command already gives along the row and moves to the row's
+            own bound as ``1 - exp(-(t - tau) / row_entry_time)``, so that a row appearing
+            where it already binds puts no step into the command (a row the previous command
+            meets is taken at once, unchanged). 0: rows are taken as they come.
     """
 
     period: float
@@ -139,6 +147,7 @@ class HQPStageConfig:
     mu: float = 5.0
     solver: str = "proxsuite"
     strategy: str = "auto"
+    row_entry_time: float = 0.05
 
     def __post_init__(self) -> None:
         if self.transition not in TRANSITIONS:
@@ -149,6 +158,10 @@ class HQPStageConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ModelError(f"{name} should be finite and > 0 but got {v!r}")
+        if not (math.isfinite(self.row_entry_time) and self.row_entry_time >= 0.0):
+            raise ModelError(
+                f"row_entry_time should be finite and >= 0 but got {self.row_entry_time!r}"
+            )
 
 
 @dataclass
@@ -276,6 +289,11 @@ class HQPStage:
         self._since: dict[str, float] = {}
         self._stats = _Stats()
         self._infeasible = False
+        self._y_prev: FloatArray | None = None  # the last solution (in y), for entering rows
+        # key of an inequality row -> when it appeared, and the excess of its lower and upper
+        # bounds over the command of the tick before
+        self._row_since: dict[str, tuple[float, float, float]] = {}
+        self._rows_now: set[str] = set()
         self.events: list[TaskEvent] = []
         self.last_solution: HierarchySolution | None = None
         self.recorder: Recorder | None = None
@@ -312,6 +330,8 @@ class HQPStage:
         """Forget the transitions, the warm starts, the statistics and the event log (a new
         run)."""
         self._since.clear()
+        self._y_prev = None
+        self._row_since.clear()
         self._stats = _Stats()
         self._infeasible = False
         self.events = []
@@ -406,14 +426,14 @@ class HQPStage:
                 spec.damping = max(spec.damping, task.damping)
             if r.inequality is not None:
                 C_y = r.inequality.C * s
-                lower = r.inequality.lower
+                lower, upper = self._ease(r.inequality, C_y, t)
                 if task.max_rate is not None:
                     lower = self._bounded_lower(
                         task.max_rate, C_y, lower, free_projector(), y_acc, s
                     )
                 spec.C.append(C_y)
                 spec.lower.append(lower)
-                spec.upper.append(r.inequality.upper)
+                spec.upper.append(upper)
             if r.equality is None:
                 rho[k] = 1.0
                 continue
@@ -422,7 +442,10 @@ class HQPStage:
         close_level()
 
         # ---- 1. hard level (in y = W^(1/2) q~_dot: q~_dot = s * y)
-        hard = self._hard_level(ctx, s, hard_eq, hard_ineq)
+        hard = self._hard_level(ctx, s, hard_eq, hard_ineq, t)
+        for key in [k for k in self._row_since if k not in self._rows_now]:
+            del self._row_since[key]  # gone: it eases in again if it comes back
+        self._rows_now.clear()
         # ---- 2. main task
         closure = _Rows(CLOSURE, J_main[:cr] * s, J_main[:cr] @ velocity)
         free: list[_Rows] = []
@@ -514,6 +537,7 @@ class HQPStage:
         else:
             qdot = velocity.copy()
             violation = math.nan
+        self._y_prev = qdot / s
         self.last_solution = sol
         self.events += events
         return ResolverTick(
@@ -597,6 +621,45 @@ class HQPStage:
             alpha = 1.0 / math.sqrt(1.0 + (norm / max_rate) ** 2) if max_rate > 0 else 0.0
         return done + alpha * (b - done), P - R_pinv @ R, y_acc + alpha * du
 
+    def _ease(self, ineq: Inequality, C_y: FloatArray, t: float) -> tuple[FloatArray, FloatArray]:
+        """The bounds of inequality rows (in ``y``), those of rows that appeared less than a
+        few ``row_entry_time`` ago eased in (see :class:`HQPStageConfig`): a row that first
+        appears asking ``e0`` more than the previous command gives along it
+        (``e0 = lower - C y(k-1) > 0``) gets ``lower - (1 - h) e0`` (the same for ``upper``),
+        ``h = 1 - exp(-(t - tau) / row_entry_time)``, so that the command moves by at most
+        ``e0 T / row_entry_time`` per tick. Rows without keys are taken as they are, and so
+        are rows that appear when the previous command has another size (a finger joined or
+        left the grasp)."""
+        keys = ineq.keys
+        if keys is None:
+            return ineq.lower, ineq.upper
+        self._rows_now.update(keys)
+        tau = self.config.row_entry_time
+        prev = self._y_prev
+        comparable = tau > 0.0 and prev is not None and prev.size == C_y.shape[1]
+        done = C_y @ prev if comparable else None  # type: ignore[operator]
+        lower, upper = ineq.lower, ineq.upper
+        copied = False
+        for j, key in enumerate(keys):
+            entry = self._row_since.get(key)
+            if entry is None:  # it appears now: how much more than the last command it asks
+                e0 = u0 = 0.0
+                if done is not None:
+                    e0 = max(float(lower[j] - done[j]), 0.0) if math.isfinite(lower[j]) else 0.0
+                    u0 = max(float(done[j] - upper[j]), 0.0) if math.isfinite(upper[j]) else 0.0
+                entry = self._row_since[key] = (t, e0, u0)
+            t0, e0, u0 = entry
+            if not (e0 or u0):
+                continue
+            rest = math.exp(-(t - t0) / tau)  # 1 - h
+            if rest < 1.0 - _ACTIVE:
+                continue  # the entry is over
+            if not copied:
+                lower, upper, copied = lower.copy(), upper.copy(), True
+            lower[j] -= rest * e0
+            upper[j] += rest * u0
+        return lower, upper
+
     @staticmethod
     def _bounded_lower(
         max_rate: float,
@@ -639,6 +702,7 @@ class HQPStage:
         s: FloatArray,
         task_eq: Sequence[Equality],
         task_ineq: Sequence[Inequality],
+        t: float,
     ) -> _Hard:
         """The hard level in ``y``: the limits' bounds (merged into one identity block) and
         rows, then the hard tasks' rows; the limits beyond reach; ``C_Sigma``."""
@@ -663,13 +727,17 @@ class HQPStage:
                 lo[c] = np.maximum(lo[c], bd.lower)
                 up[c] = np.minimum(up[c], bd.upper)
             if r.rows is not None:
-                rows.append(r.rows.C * s)
-                lows.append(r.rows.lower)
-                ups.append(r.rows.upper)
+                C_y = r.rows.C * s
+                lo_r, up_r = self._ease(r.rows, C_y, t)
+                rows.append(C_y)
+                lows.append(lo_r)
+                ups.append(up_r)
         for ineq in task_ineq:
-            rows.append(ineq.C * s)
-            lows.append(ineq.lower)
-            ups.append(ineq.upper)
+            C_y = ineq.C * s
+            lo_r, up_r = self._ease(ineq, C_y, t)
+            rows.append(C_y)
+            lows.append(lo_r)
+            ups.append(up_r)
         beyond = None
         if has_bounds:
             lo_b = np.maximum(v_lo, l_lo)

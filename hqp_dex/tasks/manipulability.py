@@ -107,7 +107,10 @@ class Manipulability(Task):
         if dw is None:
             return TaskRows(self.sigma_of(w))
         ineq = Inequality(
-            dw[None, :], np.array([self.gain * (self.threshold - w)]), np.array([np.inf])
+            dw[None, :],
+            np.array([self.gain * (self.threshold - w)]),
+            np.array([np.inf]),
+            (self.name,),
         )
         return TaskRows(self.sigma_of(w), inequality=ineq)
 

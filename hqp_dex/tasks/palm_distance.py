@@ -104,7 +104,10 @@ class PalmDistance(Task):
             return TaskRows(sigma)
         F, row = self.implicit_row(ctx)
         ineq = Inequality(
-            row[None, :], np.array([-np.inf]), np.array([-self.damper_gain * F / period])
+            row[None, :],
+            np.array([-np.inf]),
+            np.array([-self.damper_gain * F / period]),
+            (self.name,),
         )
         return TaskRows(sigma, inequality=ineq)
 
