@@ -43,7 +43,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from hqp_dex.problems.exchange import load_exchange, run_exchange  # noqa: E402
-from hqp_dex.problems.exchange.summary import clearance_series  # noqa: E402
+from hqp_dex.problems.exchange.summary import clearance_series, joint_margins  # noqa: E402
 from hqp_dex.sim.record import RunRecord  # noqa: E402
 
 LABELS = {
@@ -107,7 +107,7 @@ def metrics(summary: dict[str, Any], times: dict[str, np.ndarray]) -> list[tuple
     ]
 
 
-def _style(name: str, **kw: Any) -> dict[str, Any]:
+def line_style(name: str, **kw: Any) -> dict[str, Any]:
     """Line style of a controller's curves (``label`` included unless given)."""
     return {
         "color": COLORS.get(name),
@@ -116,7 +116,7 @@ def _style(name: str, **kw: Any) -> dict[str, Any]:
     } | kw
 
 
-def _finish(fig: Any, axes: Any, path: Path, *, log: bool = False) -> None:
+def finish(fig: Any, axes: Any, path: Path, *, log: bool = False) -> None:
     """Common axes dressing, the legend on the first axes, and the file."""
     for ax in np.atleast_1d(axes):
         ax.set_xlabel("t [s]")
@@ -131,9 +131,9 @@ def plot_residuals(runs: dict[str, RunRecord], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharex=True)
     for ax, key in zip(axes, ("eps_f", "eps_m"), strict=True):
         for name, r in runs.items():
-            ax.semilogy(r["t"], r[key], **_style(name))
+            ax.semilogy(r["t"], r[key], **line_style(name))
         ax.set_title(f"{key} (eqs. 25-28)")
-    _finish(fig, axes, path, log=True)
+    finish(fig, axes, path, log=True)
 
 
 def plot_manipulability(runs: dict[str, RunRecord], w_bar: float, path: Path) -> None:
@@ -141,26 +141,26 @@ def plot_manipulability(runs: dict[str, RunRecord], w_bar: float, path: Path) ->
     fig, axes = plt.subplots(1, N, figsize=(3.2 * N, 3.4), sharey=True, squeeze=False)
     for i, ax in enumerate(axes[0]):
         for name, r in runs.items():
-            ax.plot(r["t"], r["manipulability"][:, i], **_style(name, label=name))
+            ax.plot(r["t"], r["manipulability"][:, i], **line_style(name, label=name))
         ax.axhline(w_bar, color="k", ls="--", lw=0.8)
         ax.set_title(f"w_{i + 1} (eq. 29)")
-    _finish(fig, axes[0], path)
+    finish(fig, axes[0], path)
 
 
 def plot_margins(runs: dict[str, RunRecord], sc: Any, path: Path) -> None:
-    lo, hi = sc.data.values["tasks"]["safe_joint_range"]
     d_s = float(sc.data.values["tasks"]["collision_distance"])
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharex=True)
     for name, r in runs.items():
         q = np.asarray(r["q_d"])
         dist, _ = clearance_series(sc, q, np.asarray(r["object_pose_desired"]))
-        axes[0].plot(r["t"], np.degrees(np.minimum(q - lo, hi - q).min(axis=1)), **_style(name))
-        axes[1].plot(r["t"], dist, **_style(name))
+        margin = joint_margins(sc, q).min(axis=1)
+        axes[0].plot(r["t"], np.degrees(margin), **line_style(name))
+        axes[1].plot(r["t"], dist, **line_style(name))
     axes[0].axhline(0.0, color="k", ls="--", lw=0.8)
     axes[0].set_title("joint-limit margin min of q_d [deg] (safe range of eq. 33)")
     axes[1].axhline(d_s, color="k", ls="--", lw=0.8)
     axes[1].set_title("fingertip distance min of q_d [m] (d_s dashed)")
-    _finish(fig, axes, path)
+    finish(fig, axes, path)
 
 
 def plot_errors(runs: dict[str, RunRecord], path: Path) -> None:
@@ -168,13 +168,13 @@ def plot_errors(runs: dict[str, RunRecord], path: Path) -> None:
     for name, r in runs.items():
         pose, pose_d = np.asarray(r["object_pose"]), np.asarray(r["object_pose_desired"])
         e = np.linalg.norm(pose[:, :2] - pose_d[:, :2], axis=1)
-        axes[0].plot(r["t"], 1e3 * e, **_style(name))
+        axes[0].plot(r["t"], 1e3 * e, **line_style(name))
         f = np.abs(np.asarray(r["force_normal"]) - np.asarray(r["force_desired"]))
         f = np.where(np.asarray(r["in_grasp"]), f, 0.0).max(axis=1)
-        axes[1].plot(r["t"], f, **_style(name, lw=0.8))
+        axes[1].plot(r["t"], f, **line_style(name, lw=0.8))
     axes[0].set_title("object position error [mm]")
     axes[1].set_title("largest normal-force error of the tips in the grasp [N]")
-    _finish(fig, axes, path)
+    finish(fig, axes, path)
 
 
 def plot_qdot(runs: dict[str, RunRecord], summaries: dict[str, Any], path: Path) -> None:
@@ -182,13 +182,13 @@ def plot_qdot(runs: dict[str, RunRecord], summaries: dict[str, Any], path: Path)
     for name, r in runs.items():
         qd = np.asarray(r["qdot_command"])
         jump = np.r_[0.0, np.linalg.norm(np.diff(qd, axis=0), axis=1)]
-        ax.semilogy(r["t"], np.maximum(jump, 1e-9), **_style(name, lw=0.7))
+        ax.semilogy(r["t"], np.maximum(jump, 1e-9), **line_style(name, lw=0.7))
         for j in summaries[name]["qdot_jumps"]:
             ax.plot(j["t"], j["jump"], "o", color=COLORS.get(name), ms=5)
     ax.set_title(
         "||q_dot(k+1) - q_dot(k)|| of the commanded joint velocity [rad/s]; dots: switches"
     )
-    _finish(fig, ax, path, log=True)
+    finish(fig, ax, path, log=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -60,13 +60,15 @@ from hqp_dex.problems.exchange.summary import (  # noqa: E402
 )
 from hqp_dex.sim.record import RunRecord, load_run  # noqa: E402
 
+if str(ROOT / "studies") not in sys.path:
+    sys.path.insert(0, str(ROOT / "studies"))
+from compare_controllers import COLORS, finish, line_style  # noqa: E402
+
 CONTROLLERS = ("projection", "hqp", "hqp-rho")
 RELEASE_FORCE = 1.0  # [N] below this desired force a tip is being released (sim/metrics.py)
 HARD = ("joint_limits", "collision", "palm_surface")  # the HQP stage's hard rows (joints in
 # rad, distances in m, the palm surface in F); the manipulability is a level below the
 # equilibrium tasks (eqs. 29-30: a task of the paper, not a constraint)
-COLORS = {"projection": "tab:blue", "hqp": "tab:red", "hqp-rho": "tab:green"}
-STYLES = {"hqp-rho": "--"}
 UNITS = {
     "joint_limits": ("deg", math.degrees(1.0)),
     "collision": ("mm", 1e3),
@@ -270,44 +272,41 @@ def summary_table(all_results: dict[str, dict[str, dict[str, Any]]]) -> str:
 
 
 def plot_margins(sc: Any, runs: dict[str, RunRecord], path: Path) -> None:
-    """Each constraint's margin on the references (solid) and the plant (dotted, where the
-    plant has it) with the bound at 0, and the supervisor's removals (v) and re-insertions (^)."""
-    margins = {ctrl: binding_mask(sc, r)[0] for ctrl, r in runs.items()}
-    names = [
-        c for c in UNITS if any(bool(np.any(m[c] < BINDING_BANDS[c])) for m in margins.values())
-    ] or ["joint_limits", "collision"]  # nothing binds: the two the supervisor watches
+    """Each binding constraint's margin on the references (solid) and the plant (dotted, where
+    the plant has it) with the bound at 0, and the supervisor's removals (v) and re-insertions
+    (^); with nothing binding, the two margins the supervisor watches, unzoomed."""
+    ref = {ctrl: binding_mask(sc, r)[0] for ctrl, r in runs.items()}
+    plant = {
+        ctrl: constraint_margins(sc, r["q"], r["object_pose_desired"]) for ctrl, r in runs.items()
+    }
+    binding = [c for c in UNITS if any(bool(np.any(m[c] < BINDING_BANDS[c])) for m in ref.values())]
+    names = binding or ["joint_limits", "collision"]
     fig, axes = plt.subplots(
         1, len(names), figsize=(4.4 * len(names), 3.6), sharex=True, squeeze=False
     )
-    axes = axes[0]
-    binds = any(bool(np.any(m[names[0]] < BINDING_BANDS[names[0]])) for m in margins.values())
-    for ax, cname in zip(axes, names, strict=True):
+    for ax, cname in zip(axes[0], names, strict=True):
         unit, scale = UNITS[cname]
         for ctrl, r in runs.items():
-            m_ref = margins[ctrl]
-            m_plant = constraint_margins(sc, r["q"], r["object_pose_desired"])
-            col, ls = COLORS.get(ctrl), STYLES.get(ctrl, "-")
-            ax.plot(r["t"], scale * m_ref[cname], color=col, ls=ls, lw=1.0, label=ctrl)
-            if cname in m_plant:
-                ax.plot(r["t"], scale * m_plant[cname], color=col, ls=":", lw=0.8)
+            ax.plot(r["t"], scale * ref[ctrl][cname], **line_style(ctrl, lw=1.0))
+            if cname in plant[ctrl]:
+                ax.plot(
+                    r["t"],
+                    scale * plant[ctrl][cname],
+                    **line_style(ctrl, ls=":", lw=0.8, label=None),
+                )
             if ctrl == "projection":
                 for t, kind, _task in removal_events(r.summary):
-                    ax.axvline(t, color=col, lw=0.4, alpha=0.5)
-                    ax.plot(t, 0.0, "v" if kind == "removed" else "^", color=col, ms=4)
+                    ax.axvline(t, color=COLORS[ctrl], lw=0.4, alpha=0.5)
+                    ax.plot(t, 0.0, "v" if kind == "removed" else "^", color=COLORS[ctrl], ms=4)
         ax.axhline(0.0, color="k", ls="--", lw=0.8)
         ax.axhspan(0.0, scale * BINDING_BANDS[cname], color="0.85", zorder=0)
         ax.set_title(f"{cname} ({EQUATIONS[cname]}) margin [{unit}]", fontsize=9)
-        ax.set_xlabel("t [s]")
-        ax.grid(alpha=0.3)
-        if binds:  # zoom on the bound
+        if binding:  # zoom on the bound
             lo, hi = ax.get_ylim()
             span = 8.0 * scale * BINDING_BANDS[cname]
             ax.set_ylim(max(lo, -span), min(hi, 4 * span))
-    axes[0].legend(fontsize=7)
     fig.suptitle("margins (references solid, plant dotted; grey: binding band)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    finish(fig, axes[0], path)
 
 
 def plot_residuals(runs: dict[str, RunRecord], path: Path) -> None:
@@ -316,60 +315,42 @@ def plot_residuals(runs: dict[str, RunRecord], path: Path) -> None:
     for ax, key in zip(axes, RES, strict=True):
         for ctrl, r in runs.items():
             if key in r:
-                style = {"color": COLORS.get(ctrl), "ls": STYLES.get(ctrl, "-"), "label": ctrl}
-                ax.semilogy(r["t"], r[key], lw=0.9, **style)
+                ax.semilogy(r["t"], r[key], **line_style(ctrl, lw=0.9))
         ax.set_title(f"{key} (eqs. 25-28)", fontsize=9)
-        ax.set_xlabel("t [s]")
-        ax.grid(alpha=0.3, which="both")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    finish(fig, axes, path, log=True)
 
 
 def plot_qdot(runs: dict[str, RunRecord], path: Path) -> None:
+    """The commanded joint velocity's norm and its change from tick to tick."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharex=True)
     for ctrl, r in runs.items():
         qd = np.asarray(r["qdot_command"])
         jump = np.r_[0.0, np.linalg.norm(np.diff(qd, axis=0), axis=1)]
-        style = {"color": COLORS.get(ctrl), "ls": STYLES.get(ctrl, "-"), "label": ctrl}
-        axes[0].plot(r["t"], np.linalg.norm(qd, axis=1), lw=0.8, **style)
-        axes[1].semilogy(r["t"], np.maximum(jump, 1e-9), lw=0.6, **style)
+        axes[0].plot(r["t"], np.linalg.norm(qd, axis=1), **line_style(ctrl, lw=0.8))
+        axes[1].semilogy(r["t"], np.maximum(jump, 1e-9), **line_style(ctrl, lw=0.6))
     axes[0].set_title("||q_dot|| commanded [rad/s]", fontsize=9)
     axes[1].set_title("||q_dot(k+1) - q_dot(k)|| [rad/s]", fontsize=9)
-    for ax in axes:
-        ax.set_xlabel("t [s]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    finish(fig, axes, path)
 
 
 def plot_errors(runs: dict[str, RunRecord], path: Path) -> None:
+    """Object position error, the largest force error in the grasp, and lost contacts."""
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.6), sharex=True)
     for ctrl, r in runs.items():
-        style = {"color": COLORS.get(ctrl), "ls": STYLES.get(ctrl, "-"), "label": ctrl}
         pose, pose_d = np.asarray(r["object_pose"]), np.asarray(r["object_pose_desired"])
-        axes[0].plot(r["t"], 1e3 * np.linalg.norm(pose[:, :2] - pose_d[:, :2], axis=1), **style)
-        f = np.abs(np.asarray(r["force_normal"]) - np.asarray(r["force_desired"]))
-        f = np.where(np.asarray(r["in_grasp"]), f, 0.0).max(axis=1)
-        axes[1].plot(r["t"], f, lw=0.7, **style)
+        e = 1e3 * np.linalg.norm(pose[:, :2] - pose_d[:, :2], axis=1)
+        axes[0].plot(r["t"], e, **line_style(ctrl))
+        f_d = np.asarray(r["force_desired"])
+        f = np.where(np.asarray(r["in_grasp"]), np.abs(np.asarray(r["force_normal"]) - f_d), 0.0)
+        axes[1].plot(r["t"], f.max(axis=1), **line_style(ctrl, lw=0.7))
         # a lost contact as the summary counts it (sim/metrics.py): in the grasp, asked to
         # press (not being released), and out of contact in the plant
-        f_d = np.asarray(r["force_desired"])
         lost = np.asarray(r["in_grasp"]) & ~np.asarray(r["in_contact"]) & (f_d > RELEASE_FORCE)
-        axes[2].plot(r["t"], lost.sum(axis=1), lw=0.9, **style)
+        axes[2].plot(r["t"], lost.sum(axis=1), **line_style(ctrl, lw=0.9))
     axes[0].set_title("object position error [mm]", fontsize=9)
     axes[1].set_title("largest normal-force error in the grasp [N]", fontsize=9)
     axes[2].set_title("tips in the grasp out of contact (lost contacts)", fontsize=9)
-    for ax in axes:
-        ax.set_xlabel("t [s]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    finish(fig, axes, path)
 
 
 def run_one(job: tuple[Path, str, int | None, Path]) -> tuple[str, str, dict[str, Any]]:

@@ -66,14 +66,8 @@ class JointLimits(Limit):
         self.damper_gain = check_gain("joint limits: damper_gain", damper_gain)
         self.joints = None if joints is None else np.asarray(joints, dtype=np.int64)
         lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
-        if (
-            lo.ndim > 1
-            or hi.ndim > 1
-            or (
-                self.joints is not None
-                and any(a.ndim and a.size != self.joints.size for a in (lo, hi))
-            )
-        ):
+        n_joints = None if self.joints is None else self.joints.size
+        if any(a.ndim > 1 or (a.ndim and n_joints not in (None, a.size)) for a in (lo, hi)):
             raise ModelError(
                 f"joint limits: lower and upper should be scalars or one value per joint but "
                 f"got shapes {lo.shape} and {hi.shape}"

@@ -636,8 +636,9 @@ class HQPStage:
         self._rows_now.update(keys)
         tau = self.config.row_entry_time
         prev = self._y_prev
-        comparable = tau > 0.0 and prev is not None and prev.size == C_y.shape[1]
-        done = C_y @ prev if comparable else None  # type: ignore[operator]
+        done = None
+        if tau > 0.0 and prev is not None and prev.size == C_y.shape[1]:
+            done = C_y @ prev
         lower, upper = ineq.lower, ineq.upper
         copied = False
         for j, key in enumerate(keys):
@@ -678,22 +679,12 @@ class HQPStage:
         the levels above, as the manipulability's gradient becomes when the fingers' motion is
         taken by the tasks above) the bound relaxes instead of asking an unbounded velocity;
         a row dependent on the levels above keeps what they do."""
-        done = C_y @ y_acc
-        need = lower - done
+        need = lower - C_y @ y_acc
         ask = np.flatnonzero(np.isfinite(need) & (need > 0.0))
         if not ask.size:
             return lower
         out = lower.copy()
-        R = C_y[ask] @ P
-        RRt = R @ R.T
-        scale = float(np.trace(RRt))
-        if scale <= RANK_TOL**2 * max(float(np.sum(C_y[ask] * C_y[ask])), 1e-300):
-            out[ask] = done[ask]
-            return out
-        R_pinv = R.T / float(RRt[0, 0]) if ask.size == 1 else pinv(R, RANK_TOL * math.sqrt(scale))
-        norm = float(np.linalg.norm(s * (R_pinv @ need[ask])))
-        alpha = 1.0 / math.sqrt(1.0 + (norm / max_rate) ** 2) if max_rate > 0 else 0.0
-        out[ask] = done[ask] + alpha * need[ask]
+        out[ask] = HQPStage._bounded_target(max_rate, C_y[ask], lower[ask], P, y_acc, s)[0]
         return out
 
     def _hard_level(

@@ -116,24 +116,14 @@ class Level:
                 raise ShapeError(f"{label}.A", (None, n), (0,), "b was given without A")
             A_arr = None
         else:
-            if type(A) is np.ndarray and A.dtype == _F64 and A.ndim == 2:
-                A_arr = A
-                if n is not None and A.shape[1] != n:
-                    raise ShapeError(f"{label}.A", (None, n), A.shape)
-            else:
-                A_arr = _matrix(label, "A", A, n)
+            A_arr = _rows(label, "A", A, n)
             n = A_arr.shape[1]
         if C is None:
             if lower is not None or upper is not None:
                 raise ShapeError(f"{label}.C", (None, n), (0,), "bounds were given without C")
             C_arr = None
         else:
-            if type(C) is np.ndarray and C.dtype == _F64 and C.ndim == 2:
-                C_arr = C
-                if n is not None and C.shape[1] != n:
-                    raise ShapeError(f"{label}.C", (None, n), C.shape)
-            else:
-                C_arr = _matrix(label, "C", C, n)
+            C_arr = _rows(label, "C", C, n)
             n = C_arr.shape[1]
         if n is None:
             raise ShapeError(
@@ -283,6 +273,16 @@ def _convert(name: str, value: ArrayLike, shape: tuple[int | None, ...]) -> Floa
     except (TypeError, ValueError) as exc:
         given = np.shape(np.asarray(value, dtype=object))
         raise ShapeError(name, shape, given, str(exc)) from exc
+
+
+def _rows(label: str, name: str, M: ArrayLike, n: int | None) -> FloatArray:
+    """``A`` or ``C`` as a float64 matrix of ``n`` columns: a float64 ndarray of the right
+    shape as it is (the fast path), anything else through :func:`_matrix`."""
+    if type(M) is np.ndarray and M.dtype == _F64 and M.ndim == 2:
+        if n is not None and M.shape[1] != n:
+            raise ShapeError(f"{label}.{name}", (None, n), M.shape)
+        return M
+    return _matrix(label, name, M, n)
 
 
 def _matrix(label: str, arg: str, value: ArrayLike, n: int | None) -> FloatArray:

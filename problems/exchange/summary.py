@@ -28,6 +28,7 @@ __all__ = [
     "constraint_margins",
     "constraint_metrics",
     "derived_channels",
+    "joint_margins",
     "metrics",
     "verdict",
 ]
@@ -94,6 +95,13 @@ BINDING_BANDS = {
 distance [m], palm surface ``-F``, manipulability ``w - w_bar``)."""
 
 
+def joint_margins(sc: ExchangeSystem, q: FloatArray) -> FloatArray:
+    """Distance of each joint to its safe range of eq. (33) [rad] (negative beyond it) per row
+    of ``q``, ``(n, nq)``."""
+    lo, hi = safe_joint_ranges(sc.data, sc.robot)
+    return np.minimum(q - lo, hi - q)
+
+
 def constraint_margins(
     sc: ExchangeSystem, q: FloatArray, pose_d: FloatArray, w: FloatArray | None = None
 ) -> dict[str, FloatArray]:
@@ -105,10 +113,9 @@ def constraint_margins(
     (eqs. 29-30)."""
     from hqp_dex.problems.exchange.build import manipulability_thresholds
 
-    lo, hi = safe_joint_ranges(sc.data, sc.robot)
     dist, palm = clearance_series(sc, q, pose_d)
     out = {
-        "joint_limits": np.minimum(q - lo, hi - q).min(axis=1),
+        "joint_limits": joint_margins(sc, q).min(axis=1),
         "collision": dist - float(sc.data.values["tasks"]["collision_distance"]),
         "palm_surface": -palm,
     }
@@ -118,17 +125,14 @@ def constraint_margins(
     return out
 
 
-def constraint_metrics(sc: ExchangeSystem, record: RunRecord) -> dict[str, dict[str, float]]:
-    """Per constraint: the largest violation and its time integral on the references
-    (``q_d``) and on the plant (``q``), and the time it binds on the references (margin below
-    :data:`BINDING_BANDS`) [s]. Units: those of :func:`constraint_margins` (the integrals
-    times seconds)."""
-    t = record["t"]
-    dt = float(t[1] - t[0]) if t.size > 1 else float(sc.data.values["simulation"]["step"])
-    pose_d = record["object_pose_desired"]
-    w = record["manipulability"]
-    ref = constraint_margins(sc, record["q_d"], pose_d, w)
-    plant = constraint_margins(sc, record["q"], pose_d)
+def constraint_metrics(
+    ref: dict[str, FloatArray], plant: dict[str, FloatArray], dt: float
+) -> dict[str, dict[str, float]]:
+    """Per constraint, from its margins (:func:`constraint_margins`) on the references
+    (``ref``) and on the plant (``plant``) over ticks of ``dt`` [s]: the largest violation and
+    its time integral on each, the smallest margin on the references and the time the
+    constraint binds there (margin below :data:`BINDING_BANDS`) [s]. Units: those of the
+    margins (the integrals times seconds)."""
     out: dict[str, dict[str, float]] = {}
     for name, m in ref.items():
         viol = np.maximum(-m, 0.0)
@@ -177,18 +181,21 @@ def metrics(sc: ExchangeSystem, record: RunRecord) -> dict[str, Any]:
             if below.size:
                 val = float(t[below[0]] - t[ok[0]])
         out[f"{key}_time_1e-3_s"] = val
-    lo, hi = safe_joint_ranges(sc.data, sc.robot)
+    d_s = float(sc.data.values["tasks"]["collision_distance"])
+    pose_d = record["object_pose_desired"]
+    margins = {}
     for prefix, key in (("", "q"), ("reference_", "q_d")):
         q = record[key]
-        margin = np.minimum(q - lo, hi - q)
-        out[f"{prefix}joint_limit_margin_min_rad"] = float(margin.min())
+        w = record["manipulability"] if key == "q_d" else None  # computed at the references
+        m = margins[key] = constraint_margins(sc, q, pose_d, w)
+        out[f"{prefix}joint_limit_margin_min_rad"] = float(m["joint_limits"].min())
         out[f"{prefix}joint_limit_margin_min_joint"] = sc.robot.joint_names[
-            int(np.argmin(margin.min(axis=0)))
+            int(np.argmin(joint_margins(sc, q).min(axis=0)))
         ]
-        dist, palm = clearance_series(sc, q, record["object_pose_desired"])
-        out[f"{prefix}finger_distance_min_m"] = float(dist.min())
-        out[f"{prefix}palm_surface_F_max"] = float(palm.max())
-    out["constraints"] = constraint_metrics(sc, record)
+        out[f"{prefix}finger_distance_min_m"] = float(m["collision"].min()) + d_s
+        out[f"{prefix}palm_surface_F_max"] = -float(m["palm_surface"].min())
+    dt = float(t[1] - t[0]) if t.size > 1 else float(sc.data.values["simulation"]["step"])
+    out["constraints"] = constraint_metrics(margins["q_d"], margins["q"], dt)
     return out
 
 
