@@ -7,6 +7,8 @@ shipped ones and those a user's package registers under the entry-point group
 - ``list`` prints the registered scenarios, one line each.
 - ``describe`` builds a scenario and prints its model (joints, fingers, contact types, the
   degree-of-freedom counts of section 2.3, the grasp classification, the parameters).
+- ``study`` runs a Monte Carlo study of a scenario over a perturbation model on Dask
+  (:mod:`hqp_dex.study`): resumable, one Parquet row per run, ``--report`` for the report.
 - ``run`` simulates a scenario in closed loop (plant and two-stage controller, with a progress
   bar), writes ``run.npz``, ``summary.json`` and the figures, and prints the figures of merit
   and a one-line verdict against the scenario's success criteria.
@@ -113,6 +115,53 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     r.add_argument("--no-figures", action="store_true", help="do not write the PNG figures")
+    st = sub.add_parser(
+        "study",
+        help="Monte Carlo study of a scenario over a perturbation model, on Dask (resumable)",
+    )
+    st.add_argument("scenario", help="scenario name (see 'hqp-dex list')")
+    st.add_argument(
+        "--controllers",
+        default="projection,hqp",
+        help="comma-separated controllers to compare (default projection,hqp)",
+    )
+    st.add_argument("--runs", default="200", help="samples per controller (default 200)")
+    st.add_argument("--seed", default="0", help="seed of the draws (default 0)")
+    st.add_argument(
+        "--perturbations",
+        default=None,
+        metavar="FILE",
+        help="perturbation model (TOML, one table per factor) over the defaults",
+    )
+    st.add_argument(
+        "--no-defaults",
+        action="store_true",
+        help="draw only the factors of --perturbations (no default factor)",
+    )
+    st.add_argument(
+        "--faults", action="store_true", help="inject one fault per sample (kinds in turn)"
+    )
+    st.add_argument("--duration", default=None, help="simulated time of each run [s]")
+    st.add_argument("--scenario-file", default=None, help="a parameter file of that scenario")
+    st.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    st.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="submit to the Dask scheduler at ADDRESS (default: a LocalCluster on this machine)",
+    )
+    st.add_argument(
+        "--workers", default=None, help="worker processes of the LocalCluster (default: cores)"
+    )
+    st.add_argument(
+        "--out", default=None, help="the study's folder (default runs/study-<scenario>)"
+    )
+    st.add_argument(
+        "--report",
+        action="store_true",
+        help="write report.md and the figures once the runs are done",
+    )
+    st.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     b = sub.add_parser(
         "bench", help="replay a recording (--record-qps) with every QP method and report"
     )
@@ -457,6 +506,90 @@ def _run(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
     return "\n".join(lines), EXIT_OK if s["success"] else EXIT_FAILED
 
 
+def _study(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
+    from hqp_dex.scenario import get
+    from hqp_dex.study import PerturbationModel, StudySpec, StudyStore, check_scheduler
+    from hqp_dex.study.report import write_report
+
+    runs = _positive_int("--runs", args.runs)
+    assert runs is not None
+    seed = _seed(args.seed)
+    duration = _duration(args.duration)
+    workers = _positive_int("--workers", args.workers)
+    if args.scheduler is not None and workers is not None:
+        raise ArgumentError("--workers", "has no effect with --scheduler (the cluster's own)")
+    cls = get(args.scenario)
+    overrides = _overrides(args.set)
+    file = _scenario_file(args.scenario_file)
+    sc = cls.load(file, overrides=overrides)  # a bad scenario fails here, nothing written
+    choices = sc.controllers()
+    names = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    if not names or len(set(names)) != len(names):
+        raise ArgumentError(
+            "--controllers",
+            f"expected distinct names separated by commas, got {args.controllers!r}",
+        )
+    for c in names:
+        if c not in choices:
+            raise ArgumentError(
+                "--controllers",
+                f"unknown controller {c!r} of scenario {sc.name!r}; expected some of "
+                f"{sorted(choices)}",
+            )
+    model = PerturbationModel.load(args.perturbations, defaults=not args.no_defaults)
+    if duration is not None and round(duration / sc.step) < 1:
+        raise ArgumentError("--duration", f"expected at least one step ({sc.step:g} s)")
+    out = _out(args.out, Path("runs") / f"study-{sc.name}")
+    spec = StudySpec(
+        scenario=sc.name,
+        scenario_file=None if file is None else str(file.resolve()),
+        overrides=overrides,
+        controllers=names,
+        runs=runs,
+        seed=int(seed or 0),
+        model=model.as_dict(),
+        faults=bool(args.faults),
+        duration=duration,
+    )
+    store = StudyStore(out)
+    if (out / "study.json").exists() and store.spec() != spec.as_dict():
+        store.open(spec.as_dict(), "")  # raises: another study, named differences
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
+    from hqp_dex.study import run_study
+
+    stage[0] = f"after the study started; finished runs are kept in {out / 'results'}"
+    try:
+        stats = run_study(
+            spec, out, scheduler=args.scheduler, workers=workers, progress=not args.no_progress
+        )
+    except KeyboardInterrupt:
+        kept = len(store.finished())
+        print(
+            f"hqp-dex: study interrupted: {kept} runs kept in {out / 'results'}; run the same "
+            "command again to resume",
+            file=sys.stderr,
+        )
+        return "", EXIT_INTERRUPTED
+    lines = [
+        f"study of {sc.name}: {stats.total} runs ({runs} samples x {len(names)} controllers); "
+        f"{stats.skipped} already done, {stats.done} run now ({stats.failed} failed, "
+        f"{stats.errors} errors); results in {out / 'results'}"
+    ]
+    if args.report:
+        from hqp_dex.study.report import StudyReport, success_table
+
+        path = write_report(out)
+        for e in success_table(StudyReport(out).rows):
+            lines.append(
+                f"  {e['controller']}: {e['successes']}/{e['runs']} succeeded "
+                f"({100 * e['rate']:.1f} %, 95 % Wilson [{100 * e['wilson_low']:.1f}, "
+                f"{100 * e['wilson_high']:.1f}] %)"
+            )
+        lines.append(f"  report in {path}")
+    return "\n".join(lines), EXIT_OK
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hqp-dex`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -469,6 +602,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "run":
             text, code = _run(args, stage)
             print(text)
+            return code
+        elif args.command == "study":
+            text, code = _study(args, stage)
+            if text:
+                print(text)
             return code
         elif args.command == "bench":
             print(_bench(args, stage))

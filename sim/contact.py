@@ -65,16 +65,25 @@ class TipContact:
 
 @dataclass(frozen=True)
 class ForceSensor:
-    """Fingertip sensor of the normal force: ``f_meas = f_n + bias + noise_std * N(0, 1)``.
+    """Fingertip sensor of the normal force: ``f_meas(t_k) = f_n(t_{k - delay}) + bias +
+    noise_std * N(0, 1)``.
 
     Attributes:
         noise_std: Standard deviation of the additive Gaussian noise [N].
         bias: Constant offset [N].
+        delay: Transport delay in plant steps (control ticks): the reading is the force of
+            that many steps before (0: the current one).
     """
 
     noise_std: float = 0.0
     bias: float = 0.0
+    delay: int = 0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.noise_std) and self.noise_std >= 0):
             raise ModelError(f"force sensor: noise_std should be >= 0 but got {self.noise_std}")
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
+            raise ModelError(
+                f"force sensor: delay should be a non-negative integer of steps but got "
+                f"{self.delay!r}"
+            )

@@ -110,6 +110,7 @@ def summarise(
         "friction_demand_max": float(record["friction_demand"].max()),
         "slip_ticks": [int(v) for v in record["slipping"].sum(axis=0)],
         "partial": bool(record.summary.get("partial", False)),
+        "stopped": record.summary.get("stopped"),
     } | out_tasks
 
 

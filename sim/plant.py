@@ -143,6 +143,9 @@ class Plant:
         self._tau = np.zeros(n)
         self._contact = self._empty_contact()
         self._zero_tau = np.zeros(n)
+        # the sensors' last delay + 1 true normal forces (a ring; slot _slot is the newest)
+        self._history = np.zeros((self.sensor.delay + 1, self.N))
+        self._slot = 0
 
     # ------------------------------------------------------------------ state
 
@@ -188,6 +191,7 @@ class Plant:
         if self.N:
             self._locate(self.x, robust=True)
         self._post_step()
+        self._history[:] = self._contact.force_normal  # no earlier force: the current one
 
     # ------------------------------------------------------------------ integration
 
@@ -204,15 +208,22 @@ class Plant:
             raise ModelError(f"the plant state became non-finite at t = {self.t + dt:.4f} s")
         self.t += dt
         self._post_step()
+        if self.sensor.delay:
+            self._slot = (self._slot + 1) % self._history.shape[0]
+            self._history[self._slot] = self._contact.force_normal
 
     def contacts(self) -> ContactState:
         """Contact quantities at the current state (after the last :meth:`step`/:meth:`reset`)."""
         return self._contact
 
     def measure_normal_forces(self) -> FloatArray:
-        """Fingertip sensor readings ``f_n + bias + noise`` [N], ``(N,)``."""
+        """Fingertip sensor readings ``f_n + bias + noise`` [N], ``(N,)`` (``f_n`` of
+        ``sensor.delay`` steps before)."""
         s = self.sensor
-        f = self._contact.force_normal + s.bias
+        if s.delay:
+            f = self._history[(self._slot + 1) % self._history.shape[0]] + s.bias
+        else:
+            f = self._contact.force_normal + s.bias
         if s.noise_std > 0:
             f = f + s.noise_std * self.rng.standard_normal(self.N)
         return f

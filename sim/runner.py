@@ -67,8 +67,12 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
     ``partial: true``; an interrupt before the first tick completed is raised again (nothing
     was recorded).
 
+    A tick whose torques are not finite is never applied: the loop stops there, safely, and
+    the summary's ``stopped`` says why (so does a plant state that became non-finite); it is
+    ``None`` for a run that went to its end.
+
     Raises:
-        ModelError: a duration shorter than one step.
+        ModelError: a duration shorter than one step; a run stopped at its first tick.
     """
     dt = settings.dt
     n = round(settings.duration / dt)
@@ -106,6 +110,7 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
         total=n, desc=settings.description, unit="tick", disable=not settings.progress, leave=False
     )
     done = 0
+    stopped: str | None = None
     try:
         for k in range(n):
             cs = plant.contacts()
@@ -114,6 +119,10 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
             a = clock()
             tau, info = controller.tick(q, v, f_meas, dt)
             b = clock()
+            if not np.isfinite(tau).all():  # never applied: the run stops safely here
+                bad = ", ".join(str(j) for j in np.flatnonzero(~np.isfinite(tau)))
+                stopped = f"non-finite torques (joints {bad}) at t = {plant.t:.4f} s"
+                break
             if k == 0:  # shapes of the controller's outputs
                 ch["eta_d"] = np.zeros((n, *info.eta_d.shape))
                 ch["e_o"] = np.zeros((n, *info.e_o.shape))
@@ -160,7 +169,12 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
                 for key, val in s.extras.items():
                     ch[key][k] = val
             c = clock()
-            plant.step(tau, dt)
+            try:
+                plant.step(tau, dt)
+            except ModelError as exc:  # the plant state became non-finite: this tick is kept
+                stopped = str(exc)
+                done = k + 1
+                break
             ch["plant_time"][k] = clock() - c
             ch["tick_time"][k] = b - a
             done = k + 1
@@ -170,9 +184,11 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
     finally:
         bar.close()
     wall = clock() - wall0
-    partial = done < n
-    if partial:  # keep the completed ticks
+    partial = done < n and stopped is None
+    if done < n:  # keep the completed ticks
         if done == 0:
+            if stopped is not None:
+                raise ModelError(f"the run stopped at its first tick: {stopped}")
             raise KeyboardInterrupt
         ch = {k_: v_ if k_ == "task_names" else v_[:done] for k_, v_ in ch.items()}
     t_last = float(ch["t"][done - 1]) + 0.5 * dt
@@ -181,7 +197,12 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
     ch["event_kind"] = np.array([e["kind"] for e in events], dtype=str)
     ch["event_task"] = np.array([e["task"] for e in events], dtype=str)
     ch["event_reason"] = np.array([e["reason"] for e in events], dtype=str)
-    summary: dict[str, Any] = {"wall_time_s": wall, "task_events": events, "partial": partial}
+    summary: dict[str, Any] = {
+        "wall_time_s": wall,
+        "task_events": events,
+        "partial": partial,
+        "stopped": stopped,
+    }
     if resolver is not None:
         summary["resolver"] = resolver.name
         summary[resolver.name] = resolver.statistics()

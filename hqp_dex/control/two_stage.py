@@ -49,7 +49,7 @@ from hqp_dex.control.force_planner import plan_holding_forces
 from hqp_dex.control.force_position import ForcePositionGains, ParallelForcePosition
 from hqp_dex.control.resolver import MainTask, Resolver, ResolverTick, TaskEvent
 from hqp_dex.control.schedule import ObjectTrajectory, Phase, PhaseKind, PhaseSchedule, TipMode
-from hqp_dex.exceptions import ModelError
+from hqp_dex.exceptions import ModelError, SolverError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.tasks.manipulability import manipulability
 from hqp_dex.tasks.task import TaskContext
@@ -249,6 +249,7 @@ class TwoStageController:
         self._ft_transfer_start = np.zeros(self.N)
         self._qdot_d_prev = np.zeros(robot.nq)  # the last command (acceleration feedforward)
         self._qddot_d = np.zeros(robot.nq)
+        self._f_valid = np.zeros(self.N)  # the last finite force readings [N]
 
     def _initial_modes(self) -> list[TipMode]:
         """The holding tips in the grasp, the others approaching."""
@@ -300,6 +301,7 @@ class TwoStageController:
         self.t = 0.0
         self.events = []
         self._touching[:] = 0
+        self._f_valid[:] = np.where(self.in_grasp, self.force_desired, 0.0)
         self._joined[:] = np.where(self.in_grasp, 0.0, -np.inf)
         self._qdot_d_prev[:] = 0.0
         self.second.reset()
@@ -333,6 +335,15 @@ class TwoStageController:
         self._dt = dt
         t = self.t
         events: list[TaskEvent] = []
+        # a non-finite sensor reading never enters the controller: the last valid one is held
+        if not np.isfinite(f_measured).all():
+            bad = ~np.isfinite(f_measured)
+            f_measured = np.where(bad, self._f_valid, f_measured)
+            tips = ", ".join(f"f{i + 1}" for i in np.flatnonzero(bad))
+            events.append(
+                TaskEvent(t, "sensors", "fault", f"non-finite reading of {tips}; last valid held")
+            )
+        self._f_valid[:] = f_measured
         # 0. the desired object motion at t (joining tips meet the object where it should be)
         if self.trajectory is not None:
             self._follow(t)
@@ -384,9 +395,17 @@ class TwoStageController:
                 free_tips=tuple(free),
                 N=None if free else terms.N_o,
             )
-            sup_tick = self.resolver.step(t, ctx, main_task)
-            qtd = sup_tick.qdot
-            events += sup_tick.events
+            try:
+                sup_tick = self.resolver.step(t, ctx, main_task)
+            except SolverError as exc:  # this tick: eq. (15) alone (the main task)
+                sup_tick = None
+                qtd = main
+                events.append(
+                    TaskEvent(t, self.resolver.name, "failure", f"{exc}; eq. (15) command used")
+                )
+            else:
+                qtd = sup_tick.qdot
+                events += sup_tick.events
         else:
             qtd = main
         first_stage_time = time.perf_counter() - t0

@@ -117,10 +117,12 @@ PLANT = Table(
         "tangential_damping": Quantity("damping", minimum=0.0),
         "sensor_noise": Quantity("force", minimum=0.0),
         "sensor_bias": Quantity("force"),
+        "sensor_delay": Quantity(integer=True, minimum=0, default=0),
         "seed": Quantity(integer=True, minimum=0),
     }
 )
-"""``[plant]``: Coulomb friction per tip, the stick spring, the force sensors."""
+"""``[plant]``: Coulomb friction per tip, the stick spring, the force sensors (noise, bias,
+delay in steps)."""
 
 CONTROLLER = Table(
     {
@@ -405,7 +407,9 @@ def build_plant(scene: GraspScene, *, seed: int | None = None) -> Plant:
         scene.robot,
         RigidObject(scene.surface, scene.object_mass, scene.object_inertia),
         tips,
-        sensor=ForceSensor(noise_std=p["sensor_noise"], bias=p["sensor_bias"]),
+        sensor=ForceSensor(
+            noise_std=p["sensor_noise"], bias=p["sensor_bias"], delay=int(p["sensor_delay"])
+        ),
         seed=int(p["seed"]) if seed is None else seed,
         gravity=scene.gravity,
     )
@@ -424,6 +428,8 @@ def contact_failures(record: RunRecord) -> list[str]:
     if s.get("partial"):
         t_end = float(record["t"][-1]) if record["t"].size else 0.0
         failures.append(f"the run was interrupted at t = {t_end:.3f} s")
+    if s.get("stopped"):
+        failures.append(f"the run stopped safely: {s['stopped']}")
     for tip, t_c in s["contacts_established_s"].items():
         if t_c is None:
             failures.append(f"tip {tip} never joined the grasp")

@@ -18,6 +18,7 @@ from hqp_dex.sim.record import RunRecord
 
 if TYPE_CHECKING:
     from hqp_dex.control.two_stage import TwoStageController
+    from hqp_dex.sim.plant import Plant
 
 __all__ = ["run_scenario"]
 
@@ -32,6 +33,7 @@ def run_scenario(
     progress: bool = True,
     figures: bool = True,
     prepare: Callable[[TwoStageController], None] | None = None,
+    plant: Plant | None = None,
 ) -> RunRecord:
     """Simulate ``scenario`` with ``controller`` and (optionally) write its outputs.
 
@@ -45,6 +47,9 @@ def run_scenario(
         figures: Write the figures (with ``out``).
         prepare: Called with the controller once it is built, before the first tick (e.g. to
             attach a :class:`hqp_dex.bench.HierarchyRecorder`).
+        plant: The plant to control instead of ``scenario.build_plant(seed)`` (a study's
+            plant built from the perturbed scenario while the controller keeps the nominal
+            model: :mod:`hqp_dex.study`).
 
     Returns:
         The record; ``record.summary`` has the metrics, ``success`` and ``failures``, and
@@ -62,7 +67,8 @@ def run_scenario(
         raise UnknownNameError("controller", name, choices)
     choice = choices[name]
     T = choice.duration if duration is None else float(duration)
-    plant = scenario.build_plant(seed=seed)
+    if plant is None:
+        plant = scenario.build_plant(seed=seed)
     ctrl = choice.build()
     if prepare is not None:
         prepare(ctrl)
