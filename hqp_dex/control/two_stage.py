@@ -88,6 +88,11 @@ class ControllerConfig:
             starts to bind, a task that enters) instead of lagging by ``M q_ddot / K``.
         approach_depth: How far beyond the surface (pad compression) the approach aims, so
             that the tips touch while still moving [m].
+        register_contacts: Whether a joining tip keeps its reference where it found the
+            surface: its compression reference is offset by the model compression of its
+            reference at the join minus the force's (``f / k``). Without it, a tip that
+            touched a surface the model misplaced by more than ``f / k`` is pulled off it
+            by the closure of eq. (15) the moment it joins.
         min_force: Lower bound of the planned forces of the holding tips [N].
         gains: Gains of eq. (16) and of the joint PD.
     """
@@ -106,6 +111,7 @@ class ControllerConfig:
     velocity_feedforward: bool = False
     acceleration_feedforward: bool = False
     approach_depth: float = 2e-3
+    register_contacts: bool = False
     min_force: float = 2.0
     gains: ForcePositionGains = field(default_factory=ForcePositionGains)
 
@@ -250,6 +256,7 @@ class TwoStageController:
         self._qdot_d_prev = np.zeros(robot.nq)  # the last command (acceleration feedforward)
         self._qddot_d = np.zeros(robot.nq)
         self._f_valid = np.zeros(self.N)  # the last finite force readings [N]
+        self._dl_offset = np.zeros(self.N)  # compression offsets registered at the joins [m]
 
     def _initial_modes(self) -> list[TipMode]:
         """The holding tips in the grasp, the others approaching."""
@@ -302,17 +309,14 @@ class TwoStageController:
         self.events = []
         self._touching[:] = 0
         self._f_valid[:] = np.where(self.in_grasp, self.force_desired, 0.0)
+        self._dl_offset[:] = 0.0
         self._joined[:] = np.where(self.in_grasp, 0.0, -np.inf)
         self._qdot_d_prev[:] = 0.0
         self.second.reset()
         if self.resolver is not None:
             self.resolver.reset()
         for i in self.others:
-            fi = self.fingers[i]
-            depth = min(self.config.approach_depth, fi.pad.rest_length)
-            xi = self.approach_xi[i]
-            self._targets[i] = fi.finger_frame_position(self.p_d, self.R_d, xi, depth)
-            self._touch[i] = fi.finger_frame_position(self.p_d, self.R_d, xi, 0.0)
+            self._aim(i)
         self._update_geometry()
 
     @property
@@ -363,7 +367,9 @@ class TwoStageController:
         # 3. desired forces
         self._plan_forces(f_measured, t)
         for i in np.flatnonzero(self.in_grasp).tolist():
-            self.clik.state.delta_l[i] = self.force_desired[i] / self.fingers[i].pad.stiffness
+            self.clik.state.delta_l[i] = (
+                self.force_desired[i] / self.fingers[i].pad.stiffness + self._dl_offset[i]
+            )
         # 4. first stage
         t0 = time.perf_counter()
         terms = self.clik.terms(self.p_d, self.R_d, self.v_od)
@@ -458,8 +464,12 @@ class TwoStageController:
         fi = self.clik.fingers[i]
         self.robot.update(self.clik.state.q)
         p_f, R_f = self.robot.frame_pose(fi.frame)
-        eta, _ = fi.contact_variables(p_f, R_f, self.p_d, self.R_d, self.approach_xi[i])
-        self.clik.activate(i, eta, fi.pad.compression_for_force(float(self.nominal[i])))
+        eta, dl = fi.contact_variables(p_f, R_f, self.p_d, self.R_d, self.approach_xi[i])
+        dl_f = fi.pad.compression_for_force(float(self.nominal[i]))
+        # registration by touch: the surface is where the tip found it, not where the model
+        # puts it (the reference's model compression at the join, minus the force's)
+        self._dl_offset[i] = dl - dl_f if self.config.register_contacts else 0.0
+        self.clik.activate(i, eta, dl_f + self._dl_offset[i])
         self.in_grasp[i] = True
         self.mode[i] = TipMode.GRASP
         self._joined[i] = self.t
@@ -523,11 +533,16 @@ class TwoStageController:
         self.v_od[:] = v_od
         for i in range(self.N):
             if self.mode[i] is TipMode.APPROACH:
-                fi = self.fingers[i]
-                depth = min(self.config.approach_depth, fi.pad.rest_length)
-                xi = self.approach_xi[i]
-                self._targets[i] = fi.finger_frame_position(self.p_d, self.R_d, xi, depth)
-                self._touch[i] = fi.finger_frame_position(self.p_d, self.R_d, xi, 0.0)
+                self._aim(i)
+
+    def _aim(self, i: int) -> None:
+        """The approach target (``approach_depth`` into the pad) and touch point of tip
+        ``i`` at its contact point on the object at the desired pose."""
+        fi = self.fingers[i]
+        depth = min(self.config.approach_depth, fi.pad.rest_length)
+        xi = self.approach_xi[i]
+        self._targets[i] = fi.finger_frame_position(self.p_d, self.R_d, xi, depth)
+        self._touch[i] = fi.finger_frame_position(self.p_d, self.R_d, xi, 0.0)
 
     def _nominal(self, t: float) -> FloatArray:
         """Nominal forces at ``t``: during a transfer the givers' forces ramp from their

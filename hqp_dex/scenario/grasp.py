@@ -138,6 +138,7 @@ CONTROLLER = Table(
         "velocity_feedforward": Flag(default=False),
         "acceleration_feedforward": Flag(default=False),
         "approach_depth": Quantity("length", minimum=0.0),
+        "register_contacts": Flag(default=False),
         "contact_speed": positive("velocity"),
         "guard_distance": Quantity("length", minimum=0.0),
         "min_force": Quantity("force", minimum=0.0),

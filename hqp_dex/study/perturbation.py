@@ -112,16 +112,23 @@ CATALOGUE: tuple[FactorSpec, ...] = (
 _BY_NAME = {f.name: f for f in CATALOGUE}
 
 DEFAULT_MODEL: dict[str, dict[str, Any]] = {
+    # force sensors: a noisy, slightly biased sensor, one tick late in half of the samples
     "sensor_noise": {"range": ["0 N", "0.1 N"]},
     "sensor_bias": {"range": ["-0.05 N", "0.05 N"]},
     "sensor_delay": {"probability": 0.5},
-    "object_mass": {"range": [0.7, 1.5]},
+    # the object as weighed and modelled: mass within 10 %, inertia within 20 %
+    "object_mass": {"range": [0.9, 1.1]},
     "object_inertia": {"range": [0.8, 1.2]},
-    "friction": {"range": [0.6, 1.2]},
-    "pad_stiffness": {"range": [0.5, 1.5]},
+    # contact physics the controller can only assume: friction and pads within 30 %, the
+    # pads' damping from half to twice the paper's
+    "friction": {"range": [0.7, 1.3]},
+    "pad_stiffness": {"range": [0.7, 1.3]},
     "pad_damping": {"range": [0.5, 2.0]},
-    "link_length": {"range": [0.999, 1.001]},
+    # the robot's model: calibrated link lengths (0.02 %: 0.16 mm per 0.8 m link), link
+    # masses within 20 %
+    "link_length": {"range": [0.9998, 1.0002]},
     "link_mass": {"range": [0.8, 1.2]},
+    # where the object sits in the grasp at the start
     "object_x": {"range": ["-0.5 mm", "0.5 mm"]},
     "object_y": {"range": ["-0.5 mm", "0.5 mm"]},
     "object_angle": {"range": ["-0.2 deg", "0.2 deg"]},
