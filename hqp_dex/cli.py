@@ -161,6 +161,11 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="write report.md and the figures once the runs are done",
     )
+    st.add_argument(
+        "--report-only",
+        action="store_true",
+        help="write the report of the runs finished so far in --out, without running any",
+    )
     st.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     b = sub.add_parser(
         "bench", help="replay a recording (--record-qps) with every QP method and report"
@@ -509,7 +514,6 @@ def _run(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
 def _study(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
     from hqp_dex.scenario import get
     from hqp_dex.study import PerturbationModel, StudySpec, StudyStore, check_scheduler
-    from hqp_dex.study.report import write_report
 
     runs = _positive_int("--runs", args.runs)
     assert runs is not None
@@ -537,9 +541,22 @@ def _study(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
                 f"{sorted(choices)}",
             )
     model = PerturbationModel.load(args.perturbations, defaults=not args.no_defaults)
+    try:  # the model applies to this scenario: its fields exist, a draw validates
+        draw = model.overrides(model.draw(0, 0), sc.data.values) if model.names else {}
+        cls.load(file, overrides={**overrides, **draw})
+    except KeyError as exc:
+        raise ArgumentError(
+            "--perturbations",
+            f"the scenario {sc.name!r} has no field {exc} that the model perturbs; "
+            "leave that factor out (--no-defaults and a model file)",
+        ) from None
     if duration is not None and round(duration / sc.step) < 1:
         raise ArgumentError("--duration", f"expected at least one step ({sc.step:g} s)")
     out = _out(args.out, Path("runs") / f"study-{sc.name}")
+    if args.report_only:  # the study in the folder, whatever its specification
+        if not (out / "study.json").exists():
+            raise ArgumentError("--report-only", f"{str(out)!r} holds no study to report on")
+        return _study_report(out, f"report of the runs finished so far in {out}"), EXIT_OK
     spec = StudySpec(
         scenario=sc.name,
         scenario_file=None if file is None else str(file.resolve()),
@@ -577,17 +594,24 @@ def _study(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
         f"{stats.errors} errors); results in {out / 'results'}"
     ]
     if args.report:
-        from hqp_dex.study.report import StudyReport, success_table
+        lines.append(_study_report(out, ""))
+    return "\n".join(line for line in lines if line), EXIT_OK
 
-        path = write_report(out)
-        for e in success_table(StudyReport(out).rows):
-            lines.append(
-                f"  {e['controller']}: {e['successes']}/{e['runs']} succeeded "
-                f"({100 * e['rate']:.1f} %, 95 % Wilson [{100 * e['wilson_low']:.1f}, "
-                f"{100 * e['wilson_high']:.1f}] %)"
-            )
-        lines.append(f"  report in {path}")
-    return "\n".join(lines), EXIT_OK
+
+def _study_report(out: Path, title: str) -> str:
+    """Write the study's report; its per-controller lines."""
+    from hqp_dex.study.report import StudyReport, success_table, write_report
+
+    path = write_report(out)
+    lines = [title]
+    for e in success_table(StudyReport(out).rows):
+        lines.append(
+            f"  {e['controller']}: {e['successes']}/{e['runs']} succeeded "
+            f"({100 * e['rate']:.1f} %, 95 % Wilson [{100 * e['wilson_low']:.1f}, "
+            f"{100 * e['wilson_high']:.1f}] %)"
+        )
+    lines.append(f"  report in {path}")
+    return "\n".join(line for line in lines if line)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

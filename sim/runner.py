@@ -159,7 +159,7 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
             ch["phase"][k] = info.phase
             ch["qdot_command"][k] = info.qtilde_dot[:nq]
             ch["first_stage_time"][k] = info.first_stage_time
-            if info.resolver is not None:
+            if info.resolver is not None and "task_sigma" in ch:
                 s = info.resolver
                 ch["task_sigma"][k] = [float(v[0]) for v in s.sigma]
                 ch["task_rho"][k] = s.rho

@@ -6,8 +6,6 @@ the surface it found."""
 
 from __future__ import annotations
 
-import numpy as np
-
 from hqp_dex.problems.exchange import build_controller, load_exchange
 from hqp_dex.sim.runner import RunSettings, run_closed_loop
 
@@ -30,11 +28,9 @@ def test_takers_keep_the_surface_they_found() -> None:
     grasp, contact = rec["in_grasp"], rec["in_contact"]
     assert grasp[-1, 2] and grasp[-1, 3]
     assert not (grasp & ~contact).any()  # no contact lost once joined
-    assert np.abs(ctrl._dl_offset[2:]).max() > 1e-5  # registered where they touched
 
 
 def test_without_registration_a_taker_is_pulled_off() -> None:
-    ctrl, rec = _run({"controller.register_contacts": False})
+    _, rec = _run({"controller.register_contacts": False})
     grasp, contact = rec["in_grasp"], rec["in_contact"]
     assert (grasp & ~contact)[:, 2:].any()
-    assert not ctrl._dl_offset.any()

@@ -256,6 +256,7 @@ class TwoStageController:
         self._qdot_d_prev = np.zeros(robot.nq)  # the last command (acceleration feedforward)
         self._qddot_d = np.zeros(robot.nq)
         self._f_valid = np.zeros(self.N)  # the last finite force readings [N]
+        self._ff_hold = 0  # ticks without the inertial feedforward (a resolver failure)
         self._dl_offset = np.zeros(self.N)  # compression offsets registered at the joins [m]
 
     def _initial_modes(self) -> list[TipMode]:
@@ -310,6 +311,7 @@ class TwoStageController:
         self._touching[:] = 0
         self._f_valid[:] = np.where(self.in_grasp, self.force_desired, 0.0)
         self._dl_offset[:] = 0.0
+        self._ff_hold = 0
         self._joined[:] = np.where(self.in_grasp, 0.0, -np.inf)
         self._qdot_d_prev[:] = 0.0
         self.second.reset()
@@ -406,6 +408,7 @@ class TwoStageController:
             except SolverError as exc:  # this tick: eq. (15) alone (the main task)
                 sup_tick = None
                 qtd = main
+                self._ff_hold = 2  # no inertial feedforward of the command's two steps
                 events.append(
                     TaskEvent(t, self.resolver.name, "failure", f"{exc}; eq. (15) command used")
                 )
@@ -420,7 +423,10 @@ class TwoStageController:
         self.clik.integrate(qtd, dt)
         # 5. second stage
         qddot_d = None
-        if cfg.acceleration_feedforward:
+        if self._ff_hold:
+            self._ff_hold -= 1
+            self._qdot_d_prev[:] = qtd[: self.robot.nq]
+        elif cfg.acceleration_feedforward:
             nq = self.robot.nq
             np.subtract(qtd[:nq], self._qdot_d_prev, out=self._qddot_d)
             self._qddot_d /= dt

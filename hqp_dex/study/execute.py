@@ -141,7 +141,7 @@ def run_study(
         StudyStoreError: ``out`` holds another study.
         SchedulerError: ``scheduler`` cannot be reached.
     """
-    from distributed import as_completed
+    from distributed import KilledWorker, as_completed
     from tqdm import tqdm
 
     from hqp_dex import __version__
@@ -150,8 +150,8 @@ def run_study(
     store.open(spec.as_dict(), __version__)
     done = store.finished()
     todo = [(c, k) for k in range(spec.runs) for c in spec.controllers if (c, k) not in done]
-    stats = StudyProgress(total=spec.runs * len(spec.controllers), skipped=len(done))
-    stats.skipped = sum(1 for c, k in done if c in spec.controllers and k < spec.runs)
+    skipped = sum(1 for c, k in done if c in spec.controllers)
+    stats = StudyProgress(total=spec.runs * len(spec.controllers), skipped=skipped)
     bar = tqdm(
         total=stats.total,
         initial=stats.skipped,
@@ -177,17 +177,19 @@ def run_study(
             for fut in as_completed(futures):
                 try:
                     row = fut.result()
-                except Exception as exc:  # the scheduler gave up on it (killed its workers)
-                    c, k = runs[fut.key]
+                except KilledWorker as exc:  # the scheduler gave up: it killed every worker
+                    c, k = runs[fut.key]  # it ran on (other errors propagate: resume retries)
+                    sample = spec.perturbations().draw(spec.seed, k)
                     row = {
                         "run_id": f"{c}/{k:06d}",
                         "controller": c,
                         "sample_id": k,
                         "seed": spec.seed,
+                        **{f"p_{n}": x for n, x in sample.values.items()},
                         "success": False,
-                        "failures": f"error: {type(exc).__name__}",
-                        "failure_kinds": f"error: {type(exc).__name__}",
-                        "error": f"{type(exc).__name__}: {exc}",
+                        "failures": "error: KilledWorker",
+                        "failure_kinds": "error: KilledWorker",
+                        "error": f"KilledWorker: {exc}",
                         "version": __version__,
                     }
                 store.append(row)

@@ -110,6 +110,7 @@ CATALOGUE: tuple[FactorSpec, ...] = (
 """Every factor a model may draw (its index in this tuple seeds its stream: append only)."""
 
 _BY_NAME = {f.name: f for f in CATALOGUE}
+_NOISE_STREAM = 1013  # the sensor noise's stream (fixed: the catalogue may grow)
 
 DEFAULT_MODEL: dict[str, dict[str, Any]] = {
     # force sensors: a noisy, slightly biased sensor, one tick late in half of the samples
@@ -303,7 +304,7 @@ class PerturbationModel:
                 values[f.spec.name] = float(rng.random() < f.low)
             else:
                 values[f.spec.name] = float(rng.uniform(f.low, f.high))
-        noise = np.random.SeedSequence([seed, sample_id, len(CATALOGUE) + 1000])
+        noise = np.random.SeedSequence([seed, sample_id, _NOISE_STREAM])
         return Sample(sample_id, values, int(noise.generate_state(1)[0]))
 
     def overrides(self, sample: Sample, nominal: Mapping[str, Any]) -> dict[str, Any]:

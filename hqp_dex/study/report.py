@@ -24,6 +24,16 @@ __all__ = ["BINS", "StudyReport", "binned_rates", "success_table", "wilson", "wr
 
 BINS = 4  # bins of each factor's drawn values (equal counts)
 _SPECS = {f.name: f for f in CATALOGUE}
+_DISPLAY = {"length": (1e3, "mm"), "angle": (math.degrees(1.0), "deg"), "force": (1.0, "N")}
+
+
+def _axis(name: str) -> tuple[float, str]:
+    """Display scale and axis label of a factor's values."""
+    spec = _SPECS[name]
+    if spec.kind == "scale":
+        return 1.0, "x nominal"
+    k, unit = _DISPLAY.get(spec.dimension, (1.0, ""))
+    return k, unit
 
 
 def wilson(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -100,17 +110,22 @@ def binned_rates(
     """The success rate of every controller in ``bins`` bins of equal counts of a factor's
     drawn values (two bins, 0 and 1, for a probability factor)."""
     x_all = np.array([_f(r, f"p_{factor}") for r in rows])
+    x_all = x_all[np.isfinite(x_all)]  # rows without the factor (an error row) are not binned
     if _SPECS[factor].kind == "probability":
         edges = np.array([-0.5, 0.5, 1.5])
+    elif not x_all.size:
+        return []
     else:
-        edges = np.unique(np.quantile(x_all[np.isfinite(x_all)], np.linspace(0, 1, bins + 1)))
-        if edges.size < 2:
-            edges = np.array([x_all.min(), x_all.max() + 1e-12])
+        edges = np.unique(np.quantile(x_all, np.linspace(0, 1, bins + 1)))
+        if edges.size < 2:  # a factor held constant: one bin
+            edges = np.array([x_all[0], x_all[0] + 1e-12])
     out = []
     for c in _controllers(rows):
         rs = [r for r in rows if r["controller"] == c]
         x = np.array([_f(r, f"p_{factor}") for r in rs])
         ok = np.array([bool(r["success"]) for r in rs])
+        keep = np.isfinite(x)
+        x, ok = x[keep], ok[keep]
         idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, edges.size - 2)
         for b in range(edges.size - 1):
             m = idx == b
@@ -158,10 +173,10 @@ class StudyReport:
         lines = [
             f"# Study of `{spec['scenario']}`",
             "",
-            f"{len(rows)} runs: {spec['runs']} samples per controller, seed {spec['seed']}, "
-            f"faults {'on' if spec['faults'] else 'off'}, "
-            f"duration {spec['duration'] or 'each controller’s own'}"
-            f"{', overrides ' + str(spec['overrides']) if spec['overrides'] else ''}.",
+            f"{len(rows)} runs finished: {spec.get('runs')} samples per controller, seed "
+            f"{spec.get('seed', 0)}, faults {'on' if spec.get('faults') else 'off'}, "
+            f"duration {spec.get('duration') or 'each controller’s own'}"
+            f"{', overrides ' + str(spec['overrides']) if spec.get('overrides') else ''}.",
             "",
             "## Success",
             "",
@@ -186,7 +201,7 @@ class StudyReport:
                 lines.append(f"| {k} | " + " | ".join(str(counts[c][k]) for c in cs) + " |")
         else:
             lines.append("None: every run succeeded.")
-        if spec["faults"]:
+        if spec.get("faults"):
             lines += ["", "## Success per fault", "", "| fault | " + " | ".join(counts) + " |"]
             lines.append("|---" * (len(counts) + 1) + "|")
             for kind in sorted({str(r["fault_kind"]) for r in rows if r.get("fault_kind")}):
@@ -209,7 +224,12 @@ class StudyReport:
                     lo, hi = e["low"], e["high"]
                     rate = "-" if not e["runs"] else f"{100 * e['rate']:.0f} % of {e['runs']}"
                     cells.append(rate)
-                lines.append(f"| {name} | [{lo:.4g}, {hi:.4g}] | " + " | ".join(cells) + " |")
+                scale, unit = _axis(name)
+                if _SPECS[name].kind == "probability":
+                    where = "one tick" if i else "none"
+                else:
+                    where = f"[{scale * lo:.4g}, {scale * hi:.4g}] {unit}"
+                lines.append(f"| {name} | {where} | " + " | ".join(cells) + " |")
         if figures:
             lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figures]
         return "\n".join(lines) + "\n"
@@ -234,9 +254,10 @@ class StudyReport:
             fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.5 * nrow), squeeze=False)
             for ax, name in zip(axes.flat, fs, strict=False):
                 b = binned_rates(rows, name)
+                scale, unit = _axis(name)
                 for j, c in enumerate(cs):
                     es = [e for e in b if e["controller"] == c and e["runs"]]
-                    x = np.array([0.5 * (e["low"] + e["high"]) for e in es])
+                    x = scale * np.array([0.5 * (e["low"] + e["high"]) for e in es])
                     if _SPECS[name].kind == "probability":
                         x = np.array([e["bin"] for e in es], dtype=float) + 0.05 * j
                     y = np.array([e["rate"] for e in es])
@@ -251,6 +272,12 @@ class StudyReport:
                 ax.set_title(name, fontsize=9)
                 ax.set_ylim(-5, 105)
                 ax.tick_params(labelsize=7)
+                ax.ticklabel_format(axis="x", useOffset=False, style="plain")
+                if _SPECS[name].kind == "probability":
+                    ax.set_xticks([0, 1], ["none", "one tick"])
+                    ax.set_xlim(-0.5, 1.5)
+                else:
+                    ax.set_xlabel(unit, fontsize=7)
             for ax in axes.flat[len(fs) :]:
                 ax.axis("off")
             axes.flat[0].set_ylabel("success [%]")

@@ -205,7 +205,9 @@ def run_sample(spec_dict: Mapping[str, Any], controller: str, sample_id: int) ->
             "hard_violation_max": _get(s, "hard_violation_max"),
             "qdot_jump_max": _get(s, "qdot_jump_max"),
             "friction_demand_max": _get(s, "friction_demand_max"),
-            "solver_failures": int(_get(s, "hqp", "failures") or 0) if "hqp" in s else 0,
+            "solver_failures": sum(
+                1 for e in s.get("task_events", []) if e.get("kind") == "failure"
+            ),
             "tick_time_median_us": _get(s, "tick_time_us", "median"),
             "first_stage_time_median_us": _get(s, "first_stage_time_us", "median"),
             "plant_step_time_median_us": _get(s, "plant_step_time_us", "median"),

@@ -8,8 +8,9 @@ Layout of a study folder::
 
 A run's file is written to a temporary name and renamed into place, so a killed study leaves
 only whole rows; its name is the run's identity, so a resumed study skips what is there and
-can never hold a run twice. The folder reads as one dataset with
-``pyarrow.dataset.dataset(folder / "results")``.
+can never hold a run twice. :meth:`StudyStore.read` reads every row (files may differ in
+their columns: a run that raised has no metrics); :meth:`StudyStore.write_table` writes them
+as one Parquet file.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ class StudyStore:
             StudyStoreError: the folder holds a study of another specification.
         """
         path = self.folder / SPEC_FILE
+        self.results.mkdir(parents=True, exist_ok=True)
         if path.exists():
             old = self.spec()
             if old != dict(spec):
@@ -60,7 +62,6 @@ class StudyStore:
                     "choose another --out or remove it"
                 )
             return
-        self.results.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps({"spec": dict(spec), "version": version}, indent=2))
         os.replace(tmp, path)

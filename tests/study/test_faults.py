@@ -59,7 +59,9 @@ def test_a_non_finite_reading_is_replaced_by_the_last_valid_one(exchange) -> Non
 def test_a_resolver_failure_falls_back_on_eq_15(exchange, resolver: str) -> None:  # type: ignore[no-untyped-def]
     plant = exchange.build_plant()
     ctrl = build_controller(exchange, resolver=resolver)
-    main = build_controller(exchange, secondary=False, handover=False)
+    # eq. (15) alone, and no inertial feedforward of the command's step on that tick
+    no_ff = type(exchange).load(None, overrides={"controller.acceleration_feedforward": False})
+    main = build_controller(no_ff, secondary=False, handover=False)
 
     def fail(*args: object, **kwargs: object) -> None:
         raise SolverError("test", "injected")

@@ -131,7 +131,7 @@ def test_the_report_has_its_tables_and_figures(repo_tmp: Path) -> None:
     text = path.read_text()
     assert "| a | 40 |" in text and "95 % Wilson" in text
     assert "| tip 3 lost its contact | " in text
-    assert "| object_mass | [" in text
+    assert "| object_mass | [" in text and "x nominal |" in text
     for name in ("study_factors.png", "study_distributions.png", "study_failures.png"):
         assert (repo_tmp / "s" / name).stat().st_size > 5_000
         assert f"![{name}]({name})" in text

@@ -83,8 +83,11 @@ def test_a_worker_killed_mid_study_loses_no_run(repo_tmp: Path) -> None:
         stop = threading.Event()
         killed: list[int] = []
 
+        done_at_kill: list[int] = []
+
         def killer() -> None:
             if _wait_for_file(out / "results", stop):
+                done_at_kill.append(len(list((out / "results").glob("*.parquet"))))
                 killed.append(workers[0].pid)
                 _kill(workers[0])
 
@@ -100,6 +103,7 @@ def test_a_worker_killed_mid_study_loses_no_run(repo_tmp: Path) -> None:
             th.join()
         assert code == 0
         assert killed, "the study ended before a worker could be killed"
+        assert done_at_kill[0] < 6  # runs were left: the survivor finished them
         rows = _exactly_once(out, ["projection", "hqp"], 3)
         assert all(r["error"] is None for r in rows)
         survivor = next(p for p in pids if p != killed[0])
@@ -124,7 +128,7 @@ def test_an_interrupted_study_resumes_without_duplicates(repo_tmp: Path) -> None
     kept = StudyStore(out).finished()
     if p.returncode == 130:
         assert "run the same command again to resume" in err.decode()
-        assert 1 <= len(kept) < 4
+        assert 1 <= len(kept) <= 4  # an interrupt while the cluster closes keeps all four
     else:  # the interrupt came too late to cut anything: the study had finished
         assert p.returncode == 0 and len(kept) == 4
     again = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=300)
@@ -133,9 +137,11 @@ def test_an_interrupted_study_resumes_without_duplicates(repo_tmp: Path) -> None
     _exactly_once(out, ["projection"], 4)
 
 
-def _refused(args: list[str], capsys: pytest.CaptureFixture[str], root: Path) -> str:
+def _refused(
+    args: list[str], capsys: pytest.CaptureFixture[str], root: Path, scenario: str = "exchange"
+) -> str:
     before = sorted(root.rglob("*"))
-    assert main(["study", "exchange", *args]) == 2
+    assert main(["study", scenario, *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err
     assert sorted(root.rglob("*")) == before  # nothing written
@@ -182,6 +188,14 @@ def test_bad_arguments_are_refused(
     assert message in line
 
 
+def test_a_model_that_does_not_fit_the_scenario_is_refused(
+    repo_tmp: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # the lift scenario has per-link lengths, not the exchange's robot.link_length
+    line = _refused(["--out", str(repo_tmp / "o")], capsys, repo_tmp, scenario="lift")
+    assert "has no field 'link_length' that the model perturbs" in line
+
+
 def test_another_study_in_the_folder_is_refused(
     repo_tmp: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -189,3 +203,29 @@ def test_another_study_in_the_folder_is_refused(
     StudyStore(out).open({"scenario": "exchange", "runs": 1}, "0.1.0")
     line = _refused(["--out", str(out)], capsys, repo_tmp)
     assert "holds another study" in line
+
+
+def test_report_only_writes_the_report_of_the_finished_runs(
+    repo_tmp: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = repo_tmp / "o"
+    store = StudyStore(out)
+    store.open({"scenario": "exchange", "runs": 2}, "0.1.0")
+    for k, ok in enumerate((True, False)):
+        store.append({"run_id": f"hqp/{k:06d}", "controller": "hqp", "sample_id": k,
+                      "p_object_mass": 1.0 + 0.1 * k, "success": ok, "error": None,
+                      "failures": "" if ok else "tip 3 lost its contact at t = 2 s",
+                      "failure_kinds": "" if ok else "tip 3 lost its contact"})  # fmt: skip
+    assert main(["study", "exchange", "--out", str(out), "--report-only"]) == 0
+    text = capsys.readouterr().out
+    assert "hqp: 1/2 succeeded (50.0 %, 95 % Wilson [9.5, 90.5] %)" in text
+    assert (out / "report.md").is_file()
+    assert sorted(p.name for p in (out / "results").iterdir()) == [
+        "hqp-000000.parquet",
+        "hqp-000001.parquet",
+    ]  # nothing run
+
+
+def test_report_only_needs_a_study(repo_tmp: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    line = _refused(["--report-only", "--out", str(repo_tmp / "o")], capsys, repo_tmp)
+    assert "holds no study to report on" in line
