@@ -93,6 +93,12 @@ class ControllerConfig:
             reference at the join minus the force's (``f / k``). Without it, a tip that
             touched a surface the model misplaced by more than ``f / k`` is pulled off it
             by the closure of eq. (15) the moment it joins.
+        plan_filter_time: Time constant of the first-order low-pass filter of the other
+            tips' measured forces that the holders' force plan balances [s] (0: the raw
+            readings). Raw, the plan closes a loop of one tick through the object: a
+            takers' reading moves the holders' forces, which move the object, which moves
+            the takers' forces; a sensor one tick late makes it oscillate and grow
+            (tips 3-4 lost their contacts within 0.15 s of their joins).
         min_force: Lower bound of the planned forces of the holding tips [N].
         gains: Gains of eq. (16) and of the joint PD.
     """
@@ -112,6 +118,7 @@ class ControllerConfig:
     acceleration_feedforward: bool = False
     approach_depth: float = 2e-3
     register_contacts: bool = False
+    plan_filter_time: float = 0.0
     min_force: float = 2.0
     gains: ForcePositionGains = field(default_factory=ForcePositionGains)
 
@@ -257,6 +264,8 @@ class TwoStageController:
         self._qddot_d = np.zeros(robot.nq)
         self._f_valid = np.zeros(self.N)  # the last finite force readings [N]
         self._ff_hold = 0  # ticks without the inertial feedforward (a resolver failure)
+        self._f_plan = np.zeros(self.N)  # the readings the force plan balances [N]
+        self._plan_alpha, self._plan_dt = 1.0, -1.0
         self._dl_offset = np.zeros(self.N)  # compression offsets registered at the joins [m]
 
     def _initial_modes(self) -> list[TipMode]:
@@ -312,6 +321,7 @@ class TwoStageController:
         self._f_valid[:] = np.where(self.in_grasp, self.force_desired, 0.0)
         self._dl_offset[:] = 0.0
         self._ff_hold = 0
+        self._f_plan[:] = 0.0
         self._joined[:] = np.where(self.in_grasp, 0.0, -np.inf)
         self._qdot_d_prev[:] = 0.0
         self.second.reset()
@@ -477,6 +487,7 @@ class TwoStageController:
         self._dl_offset[i] = dl - dl_f if self.config.register_contacts else 0.0
         self.clik.activate(i, eta, dl_f + self._dl_offset[i])
         self.in_grasp[i] = True
+        self._f_plan[i] = self._f_valid[i]  # the filter starts at the joining reading
         self.mode[i] = TipMode.GRASP
         self._joined[i] = self.t
 
@@ -584,6 +595,10 @@ class TwoStageController:
         holders = set(self.holders)
         nominal = self._nominal(t)
         ramp = self._ramp(t)
+        if self._dt != self._plan_dt:  # the filter's gain for this step
+            tf = self.config.plan_filter_time
+            self._plan_alpha = 1.0 if tf <= 0.0 else min(1.0, self._dt / tf)
+            self._plan_dt = self._dt
         for i in range(self.N):
             if not self.in_grasp[i] or i in holders:
                 continue
@@ -596,7 +611,8 @@ class TwoStageController:
                 )
             else:
                 self.force_desired[i] = nominal[i]
-                f = -max(float(f_measured[i]), 0.0) * n
+                self._f_plan[i] += self._plan_alpha * (f_measured[i] - self._f_plan[i])
+                f = -max(float(self._f_plan[i]), 0.0) * n
             r = self._points[i] - self.p_d
             F = F + f
             M += r[0] * f[1] - r[1] * f[0]

@@ -139,6 +139,7 @@ CONTROLLER = Table(
         "acceleration_feedforward": Flag(default=False),
         "approach_depth": Quantity("length", minimum=0.0),
         "register_contacts": Flag(default=False),
+        "plan_filter_time": Quantity("time", minimum=0.0, default=0.0),
         "contact_speed": positive("velocity"),
         "guard_distance": Quantity("length", minimum=0.0),
         "min_force": Quantity("force", minimum=0.0),
