@@ -75,7 +75,10 @@ def test_overrides_scale_and_offset_the_nominal_values(exchange) -> None:  # typ
 def test_as_dict_round_trips() -> None:
     m = PerturbationModel.default()
     again = PerturbationModel(m.as_dict())
-    assert again.ranges() == pytest.approx(m.ranges())
+    a, b = again.ranges(), m.ranges()
+    assert a.keys() == b.keys()
+    for name in a:
+        assert a[name] == pytest.approx(b[name])
     assert again.draw(2, 9) == m.draw(2, 9)
 
 
