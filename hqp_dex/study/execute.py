@@ -65,18 +65,22 @@ class StudyProgress:
     in_flight: int = 0
 
 
-def check_scheduler(address: str, timeout: float = CONNECT_TIMEOUT) -> None:
-    """Raise :class:`SchedulerError` unless a Dask scheduler answers at ``address``."""
+def _scheduler_client(address: str, timeout: float, *, default: bool) -> Any:
+    """A client of the scheduler at ``address``, or :class:`SchedulerError`."""
     from distributed import Client
 
     try:
-        client = Client(address, timeout=timeout, set_as_default=False)
+        return Client(address, timeout=timeout, set_as_default=default)
     except (OSError, TimeoutError, ValueError) as exc:
         raise SchedulerError(
             f"--scheduler: cannot reach a Dask scheduler at {address!r} within {timeout:g} s "
             f"({type(exc).__name__}); start one with 'dask scheduler'"
         ) from None
-    client.close()
+
+
+def check_scheduler(address: str, timeout: float = CONNECT_TIMEOUT) -> None:
+    """Raise :class:`SchedulerError` unless a Dask scheduler answers at ``address``."""
+    _scheduler_client(address, timeout, default=False).close()
 
 
 @contextmanager
@@ -86,13 +90,7 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        try:
-            client = Client(scheduler, timeout=CONNECT_TIMEOUT)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise SchedulerError(
-                f"--scheduler: cannot reach a Dask scheduler at {scheduler!r} "
-                f"({type(exc).__name__})"
-            ) from None
+        client = _scheduler_client(scheduler, CONNECT_TIMEOUT, default=True)
         try:
             yield client
         finally:
