@@ -1,0 +1,305 @@
+"""Symbolic (CasADi) kinematics and gravity derived from a Pinocchio model.
+
+The Pinocchio model stays the one source of truth of a robot: :class:`SymbolicKinematics`
+walks its kinematic tree (each joint's parent, placement ``jointPlacements[j]``, type and
+axis; each frame's parent joint and placement) and composes the same rigid transforms as
+Pinocchio's forward kinematics, as CasADi ``SX`` expressions of ``q``:
+
+- the frame placements ``(o_{f}, R_{f})`` (section 2.1);
+- the frame Jacobians ``J_f`` of eq. (2) in the base frame (Pinocchio's
+  ``LOCAL_WORLD_ALIGNED``: rows ``(o_dot, w)``), built column by column from the joint axes
+  (revolute: ``(a_j x (o_f - o_j), a_j)``; prismatic: ``(a_j, 0)``), and their stack ``J`` of
+  eq. (3);
+- the kinematic Hessians ``dJ_f/dq`` (the manipulability gradient of eq. 31 needs them), by
+  CasADi's automatic differentiation of ``J_f``;
+- the gravity torques ``g(q)`` of eq. (16), as the gradient of the potential energy
+  ``U(q) = -sum_b m_b g . c_b(q)`` (``c_b`` the centre of mass of body ``b``).
+
+The pip wheel of Pinocchio (``pin``) has no ``pinocchio.casadi``; this module needs only the
+model's data. The supported joints are the one-degree-of-freedom revolute and prismatic ones
+(``RX``, ``RY``, ``RZ``, ``RevoluteUnaligned``, ``PX``, ``PY``, ``PZ``,
+``PrismaticUnaligned``), the joints :class:`~hqp_dex.robots.RobotModel` accepts; any other
+joint is refused by name. The expressions are checked against Pinocchio to 1e-12 on random
+configurations in ``tests/test_symbolic_kinematics.py``.
+
+Planar models keep the rows of their space (``(v_x, v_y, w_z)``), exactly as
+:meth:`RobotModel.frame_jacobian` does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from hqp_dex.exceptions import ModelError
+from hqp_dex.robots.robot import RobotModel
+from hqp_dex.symbolic import dense_function
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["SUPPORTED_JOINTS", "SymbolicKinematics"]
+
+_UNIT = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
+
+#: Pinocchio joint types (``JointModel.shortname()``) that :class:`SymbolicKinematics` models.
+SUPPORTED_JOINTS: tuple[str, ...] = (
+    "JointModelRX",
+    "JointModelRY",
+    "JointModelRZ",
+    "JointModelRevoluteUnaligned",
+    "JointModelPX",
+    "JointModelPY",
+    "JointModelPZ",
+    "JointModelPrismaticUnaligned",
+)
+
+
+@dataclass(frozen=True)
+class _Joint:
+    """One joint of the tree: its parent, its placement in the parent, its motion."""
+
+    name: str
+    parent: int  # Pinocchio joint index of the parent (0: the universe)
+    R0: FloatArray  # (3, 3) placement rotation in the parent joint's frame
+    p0: FloatArray  # (3,) placement translation [m]
+    axis: FloatArray  # (3,) unit axis in the joint's own frame
+    revolute: bool
+    index_q: int
+
+
+def _joint_of(model: pin.Model, jid: int) -> _Joint:
+    jm = model.joints[jid]
+    kind = jm.shortname()
+    if kind not in SUPPORTED_JOINTS or jm.nq != 1 or jm.nv != 1:
+        raise ModelError(
+            f"symbolic kinematics: joint {model.names[jid]!r} is a {kind} (nq={jm.nq}, "
+            f"nv={jm.nv}); expected a one-degree-of-freedom revolute or prismatic joint, one of "
+            f"{', '.join(SUPPORTED_JOINTS)}"
+        )
+    if kind.endswith("Unaligned"):
+        axis = np.array(jm.extract().axis, dtype=np.float64)
+        norm = float(np.linalg.norm(axis))
+        if abs(norm - 1.0) > 1e-12:
+            # Pinocchio assumes a unit axis and does not normalise it: its motion would not
+            # be a rigid one, so there is nothing consistent to reproduce
+            raise ModelError(
+                f"symbolic kinematics: joint {model.names[jid]!r} ({kind}) should have a unit "
+                f"axis but its axis {axis.tolist()} has norm {norm:.6g}"
+            )
+    else:
+        axis = np.array(_UNIT[kind[-1]])
+    M = model.jointPlacements[jid]
+    return _Joint(
+        name=str(model.names[jid]),
+        parent=int(model.parents[jid]),
+        R0=np.array(M.rotation, dtype=np.float64),
+        p0=np.array(M.translation, dtype=np.float64),
+        axis=axis,
+        revolute=kind.startswith("JointModelR"),
+        index_q=int(model.idx_qs[jid]),
+    )
+
+
+def _axis_rotation(axis: FloatArray, angle: Any) -> Any:
+    """Rotation by ``angle`` about the unit ``axis`` (Rodrigues), ``(3, 3)`` SX; exact zeros
+    are kept for the coordinate axes so that the expressions stay small."""
+    c, s = ca.cos(angle), ca.sin(angle)
+    K = ca.SX(3, 3)
+    x, y, z = (float(v) for v in axis)
+    K[0, 1], K[0, 2], K[1, 0], K[1, 2], K[2, 0], K[2, 1] = -z, y, z, -x, -y, x
+    outer = ca.SX(np.outer(axis, axis))
+    return c * ca.SX.eye(3) + s * K + (1 - c) * outer
+
+
+class SymbolicKinematics:
+    """CasADi expressions of a robot's kinematics (eqs. 2-3, Hessians) and gravity (eq. 16).
+
+    Args:
+        robot: A :class:`~hqp_dex.robots.RobotModel` (its space chooses the twist rows and
+            the position components) or a bare ``pinocchio.Model`` (spatial rows).
+        frames: Frames to make functions of by :meth:`function`; default: the robot's finger
+            and palm frames (every operational frame of a bare model).
+
+    Attributes:
+        q: The configuration symbol, ``SX`` of shape ``(nq, 1)`` [rad or m].
+        nq: Number of configuration variables.
+
+    Raises:
+        ModelError: a joint that is not a one-degree-of-freedom revolute or prismatic joint.
+        InvalidFrameError: (through :meth:`placement` and the others) an unknown frame.
+    """
+
+    def __init__(self, robot: RobotModel | pin.Model, frames: Sequence[str] | None = None) -> None:
+        if isinstance(robot, RobotModel):
+            self.robot: RobotModel | None = robot
+            model = robot.model
+            self._rows = list(robot.space.pin_rows)
+            self._dim_p = robot.space.dim_p
+            default = (*robot.finger_frames, *robot.palm_frames)
+        else:
+            self.robot = None
+            model = robot
+            self._rows = [0, 1, 2, 3, 4, 5]
+            self._dim_p = 3
+            default = tuple(f.name for f in model.frames if f.type == pin.FrameType.OP_FRAME)
+        self.model = model
+        self.name = str(model.name) or "robot"
+        self.nq = int(model.nq)
+        self.frames = tuple(frames) if frames is not None else tuple(default)
+        self._joints = [_joint_of(model, j) for j in range(1, model.njoints)]
+        if model.nq != len(self._joints):
+            raise ModelError(
+                f"symbolic kinematics: expected one configuration variable per joint, but "
+                f"nq={model.nq} for {len(self._joints)} joints"
+            )
+        self.q = ca.SX.sym("q", self.nq)
+        self._R: list[Any] = [ca.SX.eye(3)]  # world rotation of joint j (index 0: universe)
+        self._p: list[Any] = [ca.SX.zeros(3)]  # world origin of joint j [m]
+        self._a: list[Any] = [ca.SX.zeros(3)]  # world axis of joint j
+        for jt in self._joints:
+            qj = self.q[jt.index_q]
+            Rp, pp = self._R[jt.parent], self._p[jt.parent]
+            R = ca.mtimes(Rp, ca.SX(jt.R0))
+            p = pp + ca.mtimes(Rp, ca.SX(jt.p0))
+            a = ca.mtimes(R, ca.SX(jt.axis))
+            if jt.revolute:
+                R = ca.mtimes(R, _axis_rotation(jt.axis, qj))
+            else:
+                p = p + a * qj
+            self._R.append(R)
+            self._p.append(p)
+            self._a.append(a)
+        self._ancestors = [self._ancestor_set(j) for j in range(model.njoints)]
+
+    # ------------------------------------------------------------------ expressions
+
+    def placement(self, frame: str) -> tuple[Any, Any]:
+        """Placement of ``frame`` in the base frame, as expressions of :attr:`q`.
+
+        Returns:
+            Position ``(dim_p, 1)`` [m] and rotation ``(dim_p, dim_p)``, SX.
+        """
+        p, R = self._placement3(frame)
+        d = self._dim_p
+        return p[:d], R[:d, :d]
+
+    def jacobian(self, frame: str) -> Any:
+        """Frame Jacobian ``J_f`` of eq. (2), ``(dim_twist, nq)`` SX: ``(o_dot_f, w_f) = J_f
+        q_dot`` in the base frame (Pinocchio's ``LOCAL_WORLD_ALIGNED``)."""
+        fid = self._frame_id(frame)
+        p_f, _ = self._placement3(frame)
+        J = ca.SX.zeros(6, self.nq)
+        for jid in self._ancestors[int(self.model.frames[fid].parentJoint)]:
+            jt = self._joints[jid - 1]
+            a = self._a[jid]
+            if jt.revolute:
+                J[0:3, jt.index_q] = ca.cross(a, p_f - self._p[jid])
+                J[3:6, jt.index_q] = a
+            else:
+                J[0:3, jt.index_q] = a
+        return J[self._rows, :]
+
+    def stacked_jacobian(self, frames: Sequence[str] | None = None) -> Any:
+        """Stacked Jacobian ``J`` of eq. (3), ``(N dim_twist, nq)`` SX (default: the finger
+        frames of the robot)."""
+        if frames is None:
+            frames = self.robot.finger_frames if self.robot is not None else self.frames
+        return ca.vertcat(*[self.jacobian(f) for f in frames])
+
+    def hessian(self, frame: str) -> Any:
+        """Kinematic Hessian of ``frame`` as a ``(dim_twist * nq, nq)`` SX: row ``i + dim_twist
+        * j``, column ``k`` is ``dJ_f[i, j] / dq_k`` (the column-major ``vec`` of ``J_f``
+        differentiated; :meth:`function` returns it reshaped as ``(dim_twist, nq, nq)``)."""
+        return ca.jacobian(ca.vec(self.jacobian(frame)), self.q)
+
+    def gravity(self) -> Any:
+        """Gravity torques ``g(q)`` of eq. (16), ``(nq, 1)`` SX [N m or N]: the gradient of the
+        potential energy ``-sum_b m_b g . c_b(q)`` with Pinocchio's ``model.gravity``."""
+        g = ca.SX(np.array(self.model.gravity.linear, dtype=np.float64))
+        U = ca.SX(0.0)
+        for jid in range(1, self.model.njoints):
+            inertia = self.model.inertias[jid]
+            m = float(inertia.mass)
+            if m == 0.0:
+                continue
+            c = self._p[jid] + ca.mtimes(self._R[jid], ca.SX(np.array(inertia.lever)))
+            U = U - m * ca.dot(g, c)
+        return ca.gradient(U, self.q)
+
+    # ------------------------------------------------------------------ functions
+
+    def function(
+        self,
+        frames: Sequence[str] | None = None,
+        *,
+        hessians: bool = False,
+        gravity: bool = False,
+        name: str | None = None,
+    ) -> ca.Function:
+        """One ``casadi.Function`` of ``q`` with, per frame ``f``, the outputs ``p_f``
+        ``(dim_p,)``, ``R_f`` ``(dim_p, dim_p)``, ``J_f`` ``(dim_twist, nq)`` (and ``H_f``,
+        ``(dim_twist * nq, nq)``, see :meth:`hessian`), then ``g`` ``(nq,)`` when asked.
+
+        Dense outputs with common-subexpression elimination: evaluate it through
+        :class:`~hqp_dex.symbolic.BufferedFunction` on a per-tick path, or call it with
+        symbolic arguments to inline it into a larger (fused) function.
+        """
+        frames = self.frames if frames is None else tuple(frames)
+        outs: list[Any] = []
+        names: list[str] = []
+        for f in frames:
+            p, R = self.placement(f)
+            J = self.jacobian(f)
+            outs += [p, R, J]
+            names += [f"p_{f}", f"R_{f}", f"J_{f}"]
+            if hessians:
+                outs.append(ca.jacobian(ca.vec(J), self.q))
+                names.append(f"H_{f}")
+        if gravity:
+            outs.append(self.gravity())
+            names.append("g")
+        fname = name or f"kinematics_{self.name}"
+        return dense_function(fname, [self.q], outs, ["q"], names)
+
+    @staticmethod
+    def hessian_tensor(H: FloatArray, dim_twist: int) -> FloatArray:
+        """A numeric :meth:`hessian` ``(dim_twist * nq, nq)`` as ``T[i, j, k] = dJ[i, j] /
+        dq_k``, ``(dim_twist, nq, nq)`` (the layout of :meth:`RobotModel.frame_hessian`)."""
+        nq = H.shape[1]
+        return np.asarray(H).reshape(nq, dim_twist, nq).transpose(1, 0, 2)
+
+    # ------------------------------------------------------------------ internals
+
+    def _frame_id(self, frame: str) -> int:
+        if self.robot is not None:
+            return self.robot.frame_id(frame)
+        if not self.model.existFrame(frame):
+            from hqp_dex.exceptions import InvalidFrameError
+
+            raise InvalidFrameError(frame, [f.name for f in self.model.frames])
+        return int(self.model.getFrameId(frame))
+
+    def _placement3(self, frame: str) -> tuple[Any, Any]:
+        fr = self.model.frames[self._frame_id(frame)]
+        j = int(fr.parentJoint)
+        R, p = self._R[j], self._p[j]
+        Mf = fr.placement
+        p_f = p + ca.mtimes(R, ca.SX(np.array(Mf.translation, dtype=np.float64)))
+        R_f = ca.mtimes(R, ca.SX(np.array(Mf.rotation, dtype=np.float64)))
+        return p_f, R_f
+
+    def _ancestor_set(self, jid: int) -> list[int]:
+        out: list[int] = []
+        while jid > 0:
+            out.append(jid)
+            jid = int(self.model.parents[jid])
+        return out
+
+    def __repr__(self) -> str:
+        return f"SymbolicKinematics({self.name!r}, nq={self.nq}, frames={list(self.frames)})"
