@@ -187,3 +187,58 @@ def test_grasp_system_errors(exchange):
     s = GraspSystem(robot, [f])
     with pytest.raises(ChartDomainError):
         s.check_state(GraspState(np.zeros(11), np.array([[0.0, 2.0, 0, 0, 0]]), np.zeros(1)))
+
+
+_FIELDS = ("J", "J_eta", "J_delta_l", "G", "W", "J_tilde", "p_o", "contact_points", "normals")
+
+
+def _fused_matches_evaluate(sys_, states) -> float:
+    from hqp_dex.symbolic import BufferedFunction
+
+    fused = BufferedFunction(sys_.closure_function())
+    d = sys_.space.dim_p
+    worst = 0.0
+    for st in states:
+        fused(st.q, st.eta, st.delta_l)
+        k = sys_.evaluate(st)
+        for name in _FIELDS:
+            expected = getattr(k, name)
+            # a one-column output is a vector buffer: compare in the field's own shape
+            got = fused.output(name).reshape(expected.shape)
+            worst = max(worst, float(np.abs(got - expected).max()))
+        R = fused.output("R_o").reshape(sys_.N, d, d)
+        worst = max(worst, float(np.abs(R - k.R_o).max()))
+    return worst
+
+
+def test_fused_closure_function_is_evaluate_in_one_call_planar(exchange, rng):
+    """The one CasADi function of eqs. (14)-(15) (symbolic kinematics from the Pinocchio
+    model, extended fingers) gives what the per-finger evaluation gives, off the grasp too."""
+    sys_ = exchange.system
+    base = exchange.grasp
+    states = []
+    for _ in range(10):
+        st = base.copy()
+        st.q = base.q + rng.uniform(-0.3, 0.3, sys_.nq)
+        st.eta[:, 0] += rng.uniform(-0.2, 0.2, sys_.N)
+        st.delta_l = rng.uniform(0.0, 2e-3, sys_.N)
+        states.append(st)
+    assert _fused_matches_evaluate(sys_, states) <= 1e-12
+
+
+def test_fused_closure_function_spatial_contact_types(rng):
+    """Spatial: one arm-finger chain with each of the three contact types (their passive
+    joints differ: 5, 3 and 2 columns of ``J_eta``)."""
+    robot = build_spatial_arm_finger()
+    surface = Ellipsoid(0.05, 0.04, 0.03)
+    for contact in ("hard_frictionless", "hard_friction", "soft_finger"):
+        sys_ = GraspSystem(robot, [ExtendedFinger("tip", surface, contact, SoftPad())])
+        states = [
+            GraspState(
+                q=rng.uniform(-1.0, 1.0, robot.nq),
+                eta=np.array([[rng.uniform(-3, 3), rng.uniform(-1, 1), *rng.normal(size=3)]]),
+                delta_l=np.array([rng.uniform(0, 2e-3)]),
+            )
+            for _ in range(5)
+        ]
+        assert _fused_matches_evaluate(sys_, states) <= 1e-12, contact

@@ -17,6 +17,7 @@ import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -24,6 +25,7 @@ from hqp_dex._validation import as_array
 from hqp_dex.contact.extended_finger import ExtendedFinger
 from hqp_dex.exceptions import ConvergenceError, ModelError
 from hqp_dex.robots.robot import RobotModel
+from hqp_dex.symbolic import dense_function
 
 FloatArray = NDArray[np.float64]
 
@@ -183,6 +185,70 @@ class GraspSystem:
         k.J_tilde[:, : self.nq] = k.J
         k.J_tilde[:, self.nq :] = k.J_eta
         return k
+
+    # ------------------------------------------------------------------ one fused function
+
+    def closure_function(self, name: str = "grasp_kinematics") -> ca.Function:
+        """Everything :meth:`evaluate` computes, as one CasADi function of the state.
+
+        The finger kinematics come from the robot's Pinocchio model through
+        :class:`~hqp_dex.robots.SymbolicKinematics`, the extended fingers' terms from
+        :meth:`ExtendedFinger.expressions`, so that the matrices of eqs. (14)-(15) are one
+        expression graph (one call per tick, and C code by CasADi's generator).
+
+        Inputs: ``q`` ``(nq,)`` [rad], ``eta`` ``(N, dim_eta)`` (every contact variable,
+        constant ones included), ``delta_l`` ``(N,)`` [m].
+
+        Outputs (the fields of :class:`GraspKinematics`): ``J`` ``(N t, nq)``, ``J_eta``
+        ``(N t, n_eta)``, ``J_delta_l`` ``(N t, N)``, ``G`` ``(N t, N t)``, ``W`` ``(t, N t)``,
+        ``J_tilde`` ``(N t, nq + n_eta)``, ``p_o`` ``(N, d)`` [m], ``R_o`` ``(N d, d)`` (the
+        finger ``i``'s block in rows ``i d .. (i + 1) d``), ``contact_points`` ``(N, d)`` [m],
+        ``normals`` ``(N, d)``.
+        """
+        from hqp_dex.robots.symbolic import SymbolicKinematics
+
+        sp = self.space
+        t, N = self.dim_twist, self.N
+        sym = SymbolicKinematics(self.robot, [f.frame for f in self.fingers])
+        q = sym.q
+        eta = ca.SX.sym("eta", N, sp.dim_eta)
+        dl = ca.SX.sym("delta_l", N)
+        J = ca.SX.zeros(N * t, self.nq)
+        J_eta = ca.SX.zeros(N * t, self.n_eta)
+        J_dl = ca.SX.zeros(N * t, N)
+        G = ca.SX.zeros(N * t, N * t)
+        W = ca.SX.zeros(t, N * t)
+        p_o, R_o, o_c, n = [], [], [], []
+        for i, f in enumerate(self.fingers):
+            rows = slice(i * t, (i + 1) * t)
+            p_f, R_f = sym.placement(f.frame)
+            ex = f.expressions(p_f, R_f, eta[i, :].T, dl[i])
+            J[rows, :] = sym.jacobian(f.frame)
+            sl = self.eta_slices[i]
+            if sl.stop > sl.start:
+                J_eta[rows, sl] = ex["J_eta"]
+            J_dl[rows, i] = ex["J_delta_l"]
+            G[rows, rows] = ex["G"]
+            W[:, rows] = ex["G"]
+            p_o.append(ex["p_o"].T)
+            R_o.append(ex["R_o"])
+            o_c.append(ex["o_c"].T)
+            n.append(ex["n"].T)
+        outs = [
+            J,
+            J_eta,
+            J_dl,
+            G,
+            W,
+            ca.horzcat(J, J_eta),
+            ca.vertcat(*p_o),
+            ca.vertcat(*R_o),
+            ca.vertcat(*o_c),
+            ca.vertcat(*n),
+        ]
+        names = ["J", "J_eta", "J_delta_l", "G", "W", "J_tilde", "p_o", "R_o"]
+        names += ["contact_points", "normals"]
+        return dense_function(name, [q, eta, dl], outs, ["q", "eta", "delta_l"], names)
 
     # ------------------------------------------------------------------ placing a grasp
 
