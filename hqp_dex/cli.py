@@ -9,6 +9,9 @@ shipped ones and those a user's package registers under the entry-point group
   degree-of-freedom counts of section 2.3, the grasp classification, the parameters).
 - ``study`` runs a Monte Carlo study of a scenario over a perturbation model on Dask
   (:mod:`hqp_dex.study`): resumable, one Parquet row per run, ``--report`` for the report.
+- ``codegen`` writes a scenario's symbolic per-tick functions as a self-contained C library
+  (:mod:`hqp_dex.codegen`): sources, ``Makefile``, ``CMakeLists.txt``, a check program with
+  the Python values of one recorded tick (``make -C DIR check``) and a ``README.md``.
 - ``run`` simulates a scenario in closed loop (plant and two-stage controller, with a progress
   bar), writes ``run.npz``, ``summary.json`` and the figures, and prints the figures of merit
   and a one-line verdict against the scenario's success criteria.
@@ -167,6 +170,35 @@ def _parser() -> argparse.ArgumentParser:
         help="write the report of the runs finished so far in --out, without running any",
     )
     st.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    cg = sub.add_parser(
+        "codegen",
+        help="write a scenario's symbolic functions as a C library (make check compares "
+        "it with Python)",
+    )
+    cg.add_argument("scenario", help="scenario name (see 'hqp-dex list')")
+    cg.add_argument(
+        "--out", default=None, help="the library's folder (default runs/codegen-<scenario>)"
+    )
+    cg.add_argument(
+        "--prefix", default=None, help="C prefix of the symbols and files (default: the name)"
+    )
+    cg.add_argument(
+        "--controller",
+        default=None,
+        help="controller of the Python run that records the check's tick (default: the scenario's)",
+    )
+    cg.add_argument(
+        "--time",
+        default="0.1",
+        help="simulated time of the recorded tick [s] (default 0.1)",
+    )
+    cg.add_argument("--scenario-file", default=None, help="a parameter file of that scenario")
+    cg.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    cg.add_argument(
+        "--check",
+        action="store_true",
+        help="then build the library and run its check with make (needs a C compiler)",
+    )
     b = sub.add_parser(
         "bench", help="replay a recording (--record-qps) with every QP method and report"
     )
@@ -355,6 +387,70 @@ def _bench(args: argparse.Namespace, stage: list[str]) -> str:
                 f"  fastest warm: {e['method']} ({e['shgeom_us']:.1f} us shifted geometric mean)"
             )
     return "\n".join(lines)
+
+
+def _codegen(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
+    import re
+    import shutil
+    import subprocess
+
+    from hqp_dex.codegen import library_functions, record_tick, tick_inputs, write_library
+    from hqp_dex.scenario import get
+
+    cls = get(args.scenario)
+    prefix = args.prefix if args.prefix is not None else args.scenario.replace("-", "_")
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", prefix):
+        raise ArgumentError("--prefix", f"expected a C identifier but got {prefix!r}")
+    time = _duration(args.time) or 0.1
+    if args.out is not None:
+        _out(args.out, Path())
+    make = shutil.which("make")
+    if args.check and make is None:
+        raise ArgumentError("--check", "needs 'make' and a C compiler, but 'make' is not found")
+    sc = cls.load(_scenario_file(args.scenario_file), overrides=_overrides(args.set))
+    missing = [a for a in ("robot", "system", "surface") if not hasattr(sc, a)]
+    if missing:
+        raise ArgumentError(
+            "scenario",
+            f"code generation needs a grasp scenario (robot, grasp system, object surface); "
+            f"{sc.name!r} has no {', '.join(missing)}",
+        )
+    controller = sc.default_controller if args.controller is None else args.controller
+    if controller not in sc.controllers():
+        raise ArgumentError(
+            "--controller",
+            f"unknown controller {controller!r} of scenario {sc.name!r}; expected one of "
+            f"{sorted(sc.controllers())}",
+        )
+    if time < sc.step:
+        raise ArgumentError(
+            "--time", f"expected at least one control step ({sc.step:g} s) but got {args.time!r}"
+        )
+    out = _out(args.out, Path("runs") / f"codegen-{sc.name}")
+    stage[0] = "during the Python run (nothing written)"
+    state, tasks = record_tick(sc, controller, time)
+    functions = library_functions(sc, prefix, tasks)
+    inputs = tick_inputs(sc, functions, state)
+    stage[0] = f"while writing {out}"
+    source = args.scenario_file or f"the shipped {sc.name} parameters"
+    write_library(out, prefix, functions, inputs, state, source=source)
+    lines = [
+        f"wrote the C library {prefix!r} of {sc.name} ({len(functions)} functions) to {out}",
+        *(f"  {lf.name}" for lf in functions),
+        f"build and check it with: make -C {out} check",
+    ]
+    if not args.check:
+        return "\n".join(lines), EXIT_OK
+    stage[0] = f"while building {out} (the library is written)"
+    proc = subprocess.run(
+        [str(make), "-C", str(out), "check"], capture_output=True, text=True, check=False
+    )
+    lines.append(proc.stdout.strip())
+    if proc.returncode != 0:
+        lines.append(proc.stderr.strip())
+        lines.append(f"make check failed (exit {proc.returncode})")
+        return "\n".join(lines), EXIT_FAILED
+    return "\n".join(lines), EXIT_OK
 
 
 def _list() -> str:
@@ -631,6 +727,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             text, code = _study(args, stage)
             if text:
                 print(text)
+            return code
+        elif args.command == "codegen":
+            text, code = _codegen(args, stage)
+            print(text)
             return code
         elif args.command == "bench":
             print(_bench(args, stage))

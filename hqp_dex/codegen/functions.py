@@ -1,0 +1,283 @@
+"""The symbolic functions of a grasp scenario that the C library exports, and a tick's inputs.
+
+:func:`library_functions` collects, for a built grasp scenario, the CasADi functions of its
+per-tick quantities, each renamed with the library's prefix and documented (units of every
+input and output, the equations it implements):
+
+- ``<prefix>_grasp_kinematics(q, eta, delta_l)``: the matrices of eqs. (14)-(15) for every
+  finger (:meth:`~hqp_dex.contact.GraspSystem.closure_function`);
+- ``<prefix>_robot_kinematics(q)``: the finger and palm frames' placements, eq. (2)
+  Jacobians, kinematic Hessians (eq. 31's gradient) and the eq. (16) gravity torques
+  (:class:`~hqp_dex.robots.SymbolicKinematics`, from the Pinocchio model);
+- ``<prefix>_project(xi0, p)``: the plant's warm-started closest point on the object
+  surface (:meth:`~hqp_dex.surfaces.Surface.projector`);
+- every symbolic task of the scenario's controllers (``<prefix>_eps_force``,
+  ``<prefix>_eps_moment``: the residuals of eqs. 25-28 and their gradients).
+
+:func:`record_tick` runs the scenario in Python up to a time and keeps the state of that tick
+(references, plant state); :func:`tick_inputs` turns it into the inputs of every function,
+the values the library's check program is given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from hqp_dex.exceptions import InvalidArgumentError, ScenarioError
+from hqp_dex.symbolic import c_identifier, dense_function
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["LibraryFunction", "TickState", "library_functions", "record_tick", "tick_inputs"]
+
+
+@dataclass(frozen=True)
+class LibraryFunction:
+    """One exported function with its documentation.
+
+    Attributes:
+        function: The CasADi function (dense inputs and outputs); its name is the C symbol.
+        summary: What it computes, with the paper's equation numbers.
+        units: Unit of each input and output by name (``"-"``: dimensionless).
+        notes: Layout notes by input/output name (stacking, column-major blocks).
+        role: Which part of the tick it serves (``"controller"``, ``"plant"``).
+    """
+
+    function: ca.Function
+    summary: str
+    units: Mapping[str, str] = field(default_factory=dict)
+    notes: Mapping[str, str] = field(default_factory=dict)
+    role: str = "controller"
+
+    @property
+    def name(self) -> str:
+        return str(self.function.name())
+
+
+def _renamed(f: ca.Function, name: str) -> ca.Function:
+    """``f`` under another name (its expression graph inlined: SX functions only)."""
+    args = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    outs = f.call(args)
+    names_in = [f.name_in(i) for i in range(f.n_in())]
+    names_out = [f.name_out(i) for i in range(f.n_out())]
+    return dense_function(name, args, outs, names_in, names_out)
+
+
+def library_functions(scene: Any, prefix: str, tasks: Sequence[Any] = ()) -> list[LibraryFunction]:
+    """The functions the C library of a grasp scenario exports.
+
+    Args:
+        scene: A built grasp scenario (:class:`~hqp_dex.scenario.GraspScene`: ``robot``,
+            ``system``, ``surface``).
+        prefix: The C prefix of every symbol (a valid identifier).
+        tasks: The controllers' tasks; those with a symbolic ``function`` are exported.
+
+    Raises:
+        ScenarioError: a scenario that is not a grasp scenario.
+    """
+    from hqp_dex.robots.symbolic import SymbolicKinematics
+
+    for attr in ("robot", "system", "surface"):
+        if not hasattr(scene, attr):
+            raise ScenarioError(
+                "scenario",
+                f"code generation needs a grasp scenario (robot, grasp system, object surface); "
+                f"{type(scene).__name__} has no {attr!r}",
+            )
+    sp = scene.robot.space
+    sys_ = scene.system
+    N, t, d = sys_.N, sp.dim_twist, sp.dim_p
+    lin_ang = "m/s per rad/s (rows v, w)"
+    out: list[LibraryFunction] = []
+    out.append(
+        LibraryFunction(
+            sys_.closure_function(name=f"{prefix}_grasp_kinematics"),
+            f"The closure of the {N} extended fingers, eqs. (14)-(15): stacked finger "
+            "Jacobians J (eq. 3), passive-joint Jacobian J_eta, pad Jacobian J_delta_l, grasp "
+            "matrix G = diag(G_i) and W = [G_1 ... G_N], J~ = [J J_eta], and per finger the "
+            "object pose it implies (its direct kinematics), the contact point and the normal.",
+            units={
+                "q": "rad",
+                "eta": "rad (chart coordinate, contact angle)",
+                "delta_l": "m",
+                "J": lin_ang,
+                "J_eta": lin_ang,
+                "J_delta_l": "-",
+                "G": "- and m (moment arms)",
+                "W": "- and m",
+                "J_tilde": lin_ang,
+                "p_o": "m",
+                "R_o": "-",
+                "contact_points": "m",
+                "normals": "-",
+            },
+            notes={
+                "eta": f"row i: (xi_i, theta_i) of finger i, all {sp.dim_eta} contact "
+                "variables (constant ones too)",
+                "J": f"finger i in rows {t}i..{t}i+{t - 1}",
+                "J_eta": "columns: the varying contact variables of the fingers, in order",
+                "R_o": f"finger i's {d}x{d} block in rows {d}i..{d}i+{d - 1}",
+            },
+        )
+    )
+    frames = (*scene.robot.finger_frames, *scene.robot.palm_frames)
+    kin = SymbolicKinematics(scene.robot, frames)
+    units: dict[str, str] = {"q": "rad", "g": "N m"}
+    notes: dict[str, str] = {}
+    for f in frames:
+        units |= {f"p_{f}": "m", f"R_{f}": "-", f"J_{f}": lin_ang, f"H_{f}": "per rad"}
+        notes[f"H_{f}"] = f"row i + {t} j, column k: d J_{f}[i, j] / d q_k"
+    out.append(
+        LibraryFunction(
+            kin.function(hessians=True, gravity=True, name=f"{prefix}_robot_kinematics"),
+            "Placement, Jacobian (eq. 2, base-frame twist (v, w)) and kinematic Hessian of "
+            f"every finger and palm frame ({', '.join(frames)}), and the gravity torques g(q) "
+            "of eq. (16), derived from the robot's Pinocchio model.",
+            units=units,
+            notes=notes,
+        )
+    )
+    projector = scene.surface.projector().function
+    out.append(
+        LibraryFunction(
+            _renamed(projector, f"{prefix}_project"),
+            "The plant's closest point on the object surface (object frame): four unrolled "
+            "Newton steps from the warm start xi0 towards the point p, the surface point c, "
+            "its outward normal n, the signed distance s and the tangential residual r "
+            "(the plant falls back to a robust search when r > 1e-10 m).",
+            units={"xi0": "rad", "p": "m", "xi": "rad", "c": "m", "n": "-", "s": "m", "r": "m"},
+            role="plant",
+        )
+    )
+    seen: set[str] = set()
+    for task in tasks:
+        fn = getattr(task, "function", None)
+        if not isinstance(fn, ca.Function) or fn.name() in seen:
+            continue
+        seen.add(fn.name())
+        doc = (type(task).__doc__ or "").strip().splitlines()
+        out.append(
+            LibraryFunction(
+                _renamed(fn, f"{prefix}_{c_identifier(fn.name())}"),
+                f"The task {task.name!r}: {doc[0] if doc else type(task).__name__} Outputs the "
+                "residual and its gradient with respect to the contact points.",
+                units={fn.name_in(0): "rad", "eps": "-", "grad": "per rad"},
+                notes={fn.name_in(0): "the chart coordinates of the fingers, stacked"},
+            )
+        )
+    return out
+
+
+@dataclass
+class TickState:
+    """The state of one control tick of a Python run (the check program's inputs).
+
+    Attributes:
+        scenario: The scenario's name.
+        controller: The controller that ran.
+        time: The tick's time [s].
+        q_ref: The first stage's joint references ``q_d``, ``(nq,)`` [rad].
+        eta: The references of every contact variable, ``(N, dim_eta)``.
+        delta_l: The pad compressions of the references, ``(N,)`` [m].
+        q: The plant's joints, ``(nq,)`` [rad].
+        object_pose: The plant's object pose ``(p_o, angle(s))``, ``(dim_p + dim_w,)``.
+    """
+
+    scenario: str
+    controller: str
+    time: float
+    q_ref: FloatArray
+    eta: FloatArray
+    delta_l: FloatArray
+    q: FloatArray
+    object_pose: FloatArray
+
+
+def record_tick(scene: Any, controller: str | None, time: float) -> tuple[TickState, list[Any]]:
+    """Run ``scene`` in Python up to ``time`` [s] and keep its last tick's state.
+
+    Returns:
+        The state and the controller's tasks (for :func:`library_functions`).
+
+    Raises:
+        InvalidArgumentError: a time shorter than one step.
+    """
+    from hqp_dex.scenario.run import run_scenario
+
+    if not time >= scene.step:
+        raise InvalidArgumentError(
+            "tick time", f"at least one step ({scene.step:g} s)", f"{time!r} s"
+        )
+    name = scene.default_controller if controller is None else controller
+    plant = scene.build_plant()
+    held: list[Any] = []
+    record = run_scenario(
+        scene,
+        controller=name,
+        duration=time,
+        progress=False,
+        figures=False,
+        prepare=held.append,
+        plant=plant,
+    )
+    ctrl = held[0]
+    st = ctrl.clik.state
+    tasks = list(getattr(ctrl.resolver, "tasks", ()))
+    state = TickState(
+        scenario=scene.name,
+        controller=name,
+        time=float(record["t"][-1]),
+        q_ref=np.array(st.q, dtype=np.float64),
+        eta=np.array(st.eta, dtype=np.float64),
+        delta_l=np.array(st.delta_l, dtype=np.float64),
+        q=np.array(plant.q, dtype=np.float64),
+        object_pose=np.array(plant.object_pose, dtype=np.float64),
+    )
+    return state, tasks
+
+
+def tick_inputs(
+    scene: Any, functions: Sequence[LibraryFunction], state: TickState
+) -> dict[str, list[FloatArray]]:
+    """The inputs of every function at ``state``: the references for the controller's
+    functions, the plant's state for the plant's (the first tip's point in the object frame
+    for the projector).
+
+    Returns:
+        Function name -> its inputs, in order, each of the input's shape.
+    """
+    sp = scene.robot.space
+    d = sp.dim_p
+    robot = scene.robot
+    robot.update(state.q)
+    p_o = state.object_pose[:d]
+    R_o = sp.rotation(state.object_pose[d:])
+    tip, _ = robot.frame_pose(robot.finger_frames[0])
+    p_local = R_o.T @ (tip - p_o)
+    out: dict[str, list[FloatArray]] = {}
+    for lf in functions:
+        f = lf.function
+        names = [f.name_in(i) for i in range(f.n_in())]
+        by_name = {
+            "q": state.q_ref if lf.name.endswith("_grasp_kinematics") else state.q,
+            "eta": state.eta,
+            "delta_l": state.delta_l,
+            "xi0": state.eta[0, : sp.dim_xi],
+            "p": p_local,
+        }
+        if "zeta" in names:  # the chart coordinates of the task's fingers (the first ones)
+            k = int(f.size_in(names.index("zeta"))[0]) // sp.dim_xi
+            by_name["zeta"] = state.eta[:k, : sp.dim_xi].ravel()
+        try:
+            out[lf.name] = [np.asarray(by_name[n], dtype=np.float64) for n in names]
+        except KeyError as exc:
+            raise InvalidArgumentError(
+                f"inputs of {lf.name}", f"inputs among {sorted(by_name)}", names
+            ) from exc
+    return out

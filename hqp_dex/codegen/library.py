@@ -1,0 +1,494 @@
+"""Writing a scenario's symbolic functions as a self-contained C library.
+
+:func:`write_library` writes into one folder:
+
+- ``<prefix>.c`` / ``<prefix>.h``: CasADi's generated code of every function (with header);
+- ``Makefile`` and ``CMakeLists.txt``: a static and a shared library, the check program;
+- ``check.c``: reads ``check_data.txt`` (a tick's inputs and the Python values of every
+  output, written by the same call), evaluates every function and compares; exit 0 when every
+  output is within the tolerance (1e-12, relative to ``max(1, |value|)``), printing the largest
+  deviation; ``--bench`` times every function in C;
+- ``README.md``: every function's inputs and outputs (names, shapes, units, sparsity) and how
+  to link and call it from a 1 kHz loop.
+
+``make -C DIR check`` builds and runs the check (``make -C DIR bench`` the benchmark).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from hqp_dex.codegen.functions import LibraryFunction, TickState
+from hqp_dex.exceptions import InvalidArgumentError
+from hqp_dex.symbolic import BufferedFunction
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["CHECK_TOLERANCE", "read_check_data", "write_check_data", "write_library"]
+
+#: Largest deviation ``|c - python| / max(1, |python|)`` the check program accepts.
+CHECK_TOLERANCE = 1e-12
+_DATA_MAGIC = "hqp_dex-codegen-check 1"
+
+
+def _shape(f: ca.Function, i: int, out: bool) -> tuple[int, int]:
+    r, c = f.size_out(i) if out else f.size_in(i)
+    return int(r), int(c)
+
+
+def write_check_data(
+    path: Path, functions: Sequence[LibraryFunction], inputs: Mapping[str, Sequence[FloatArray]]
+) -> dict[str, list[FloatArray]]:
+    """Evaluate every function (CasADi's VM, from Python) at its inputs and write inputs and
+    outputs as plain text for the check program (values column-major, ``%.17g``).
+
+    Returns:
+        Function name -> its outputs, as evaluated.
+    """
+    lines = [_DATA_MAGIC, f"functions {len(functions)}"]
+    results: dict[str, list[FloatArray]] = {}
+    for lf in functions:
+        f = lf.function
+        bf = BufferedFunction(f)
+        args = inputs[lf.name]
+        outs = [np.array(o, copy=True) for o in bf(*args)]
+        results[lf.name] = outs
+        lines.append(f"function {lf.name} {f.n_in()} {f.n_out()}")
+        for kind, values in (("in", args), ("out", outs)):
+            for i, v in enumerate(values):
+                r, c = _shape(f, i, kind == "out")
+                name = f.name_out(i) if kind == "out" else f.name_in(i)
+                flat = np.asarray(v, dtype=np.float64).reshape(r, c).ravel(order="F")
+                if not np.all(np.isfinite(flat)):
+                    raise InvalidArgumentError(
+                        f"{kind}put {name} of {lf.name}", "finite values", flat.tolist()
+                    )
+                lines.append(f"{kind} {name} {r} {c}")
+                lines.append(" ".join(f"{x:.17g}" for x in flat))
+    path.write_text("\n".join(lines) + "\n")
+    return results
+
+
+def read_check_data(path: Path) -> dict[str, dict[str, dict[str, FloatArray]]]:
+    """Parse a check-data file: function -> ``{"in": {name: array}, "out": {...}}``."""
+    tokens = path.read_text().split("\n")
+    if not tokens or tokens[0] != _DATA_MAGIC:
+        raise InvalidArgumentError("check data", f"a file starting {_DATA_MAGIC!r}", tokens[:1])
+    out: dict[str, dict[str, dict[str, FloatArray]]] = {}
+    current: dict[str, dict[str, FloatArray]] = {}
+    k = 2
+    while k < len(tokens) and tokens[k]:
+        head = tokens[k].split()
+        if head[0] == "function":
+            current = {"in": {}, "out": {}}
+            out[head[1]] = current
+            k += 1
+            continue
+        kind, name, r, c = head[0], head[1], int(head[2]), int(head[3])
+        values = np.array([float(x) for x in tokens[k + 1].split()])
+        current[kind][name] = values.reshape(c, r).T
+        k += 2
+    return out
+
+
+def _symbols(names: Sequence[str]) -> str:
+    rows = []
+    for n in names:
+        rows.append(
+            f'    {{"{n}", {n}, {n}_work, {n}_checkout, {n}_release, {n}_n_in, {n}_n_out, '
+            f"{n}_sparsity_in, {n}_sparsity_out, {n}_name_in, {n}_name_out}},"
+        )
+    return "\n".join(rows)
+
+
+def _check_c(prefix: str, names: Sequence[str]) -> str:
+    return (
+        _CHECK_C.replace("@PREFIX@", prefix)
+        .replace("@TABLE@", _symbols(names))
+        .replace("@TOL@", repr(CHECK_TOLERANCE))
+    )
+
+
+def _sparsity(f: ca.Function, i: int, out: bool) -> str:
+    sp = f.sparsity_out(i) if out else f.sparsity_in(i)
+    return "dense" if sp.is_dense() else f"{sp.nnz()} nonzeros"
+
+
+def _readme(
+    prefix: str, functions: Sequence[LibraryFunction], state: TickState, source: str
+) -> str:
+    parts = [
+        f"# `{prefix}`: the symbolic functions of the {state.scenario!r} scenario in C",
+        "",
+        f"Generated by `hqp-dex codegen {state.scenario}` ({source}). CasADi's code generator "
+        "wrote `" + prefix + ".c` and `" + prefix + ".h`; the functions depend on nothing but "
+        "the C standard library and `libm`.",
+        "",
+        "## Build and check",
+        "",
+        "```sh",
+        "make                 # lib" + prefix + ".a and lib" + prefix + ".so",
+        "make check           # builds check_" + prefix + " and compares with Python",
+        "make bench           # times every function in C",
+        "cmake -S . -B build && cmake --build build && ctest --test-dir build   # or with CMake",
+        "```",
+        "",
+        f"`check_data.txt` holds the inputs of one tick (the {state.controller!r} controller's "
+        f"run at t = {state.time:.3f} s) and every output as Python evaluated it (CasADi's "
+        f"virtual machine). `make check` exits 0 when every output is within "
+        f"{CHECK_TOLERANCE:g} of it (relative to max(1, |value|)) and prints the largest "
+        "deviation.",
+        "",
+        "## Calling a function from a 1 kHz loop",
+        "",
+        "Every function `F` follows CasADi's generated-code interface. Allocate its work "
+        "arrays once, before the loop, and check out one memory per thread:",
+        "",
+        "```c",
+        f'#include "{prefix}.h"',
+        "",
+        "casadi_int sz_arg, sz_res, sz_iw, sz_w;",
+        "F_work(&sz_arg, &sz_res, &sz_iw, &sz_w);          /* sizes, once */",
+        "const casadi_real *arg[sz_arg]; casadi_real *res[sz_res];",
+        "casadi_int iw[sz_iw]; casadi_real w[sz_w];          /* or static/heap buffers */",
+        "F_incref();",
+        "int mem = F_checkout();                             /* one per thread */",
+        "for (;;) {                                          /* every tick */",
+        "    arg[0] = q; arg[1] = eta; /* ... inputs, column-major */",
+        "    res[0] = J; /* ... outputs, column-major; NULL to skip one */",
+        "    if (F(arg, res, iw, w, mem)) { /* non-zero: evaluation failed */ }",
+        "}",
+        "F_release(mem);",
+        "F_decref();",
+        "```",
+        "",
+        "- **Memory**: an evaluation allocates nothing; it uses only `iw` and `w` (sizes from "
+        "`F_work`) and reads/writes the caller's arrays.",
+        "- **Threads**: the functions keep no global state between calls; two threads may call "
+        "the same function at once if each has its own `iw`/`w` and its own `mem` from "
+        "`F_checkout` (release it with `F_release`).",
+        "- **Layout**: matrices are dense and column-major (`casadi_real` is `double`).",
+        "- **Linking**: `cc -O2 my_loop.c -L. -l" + prefix + " -lm` (or the static archive).",
+        "",
+        "## Functions",
+        "",
+    ]
+    for lf in functions:
+        f = lf.function
+        parts += [f"### `{lf.name}` ({lf.role})", "", lf.summary, ""]
+        parts += ["| | name | shape | unit | sparsity | notes |", "|---|---|---|---|---|---|"]
+        for kind, n in (("in", f.n_in()), ("out", f.n_out())):
+            for i in range(n):
+                name = f.name_out(i) if kind == "out" else f.name_in(i)
+                r, c = _shape(f, i, kind == "out")
+                parts.append(
+                    f"| {kind} {i} | `{name}` | {r} x {c} | {lf.units.get(name, '-')} | "
+                    f"{_sparsity(f, i, kind == 'out')} | {lf.notes.get(name, '')} |"
+                )
+        parts.append("")
+    return "\n".join(parts)
+
+
+def write_library(
+    out: Path,
+    prefix: str,
+    functions: Sequence[LibraryFunction],
+    inputs: Mapping[str, Sequence[FloatArray]],
+    state: TickState,
+    *,
+    source: str = "",
+) -> list[Path]:
+    """Write the C library of ``functions`` into ``out`` (created if needed).
+
+    Args:
+        out: The library's folder.
+        prefix: Base name of the sources and the libraries (a C identifier).
+        functions: The functions to export (:func:`~hqp_dex.codegen.library_functions`).
+        inputs: Their inputs at one tick (:func:`~hqp_dex.codegen.tick_inputs`).
+        state: That tick's state (documented in the README).
+        source: Where the scenario came from, for the README.
+
+    Returns:
+        The files written.
+
+    Raises:
+        InvalidArgumentError: a prefix that is not a C identifier.
+    """
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", prefix):
+        raise InvalidArgumentError("prefix", "a C identifier", prefix)
+    out.mkdir(parents=True, exist_ok=True)
+    gen = ca.CodeGenerator(f"{prefix}.c", {"with_header": True})
+    for lf in functions:
+        gen.add(lf.function)
+    gen.generate(str(out) + "/")
+    names = [lf.name for lf in functions]
+    files = {
+        "check.c": _check_c(prefix, names),
+        "Makefile": _MAKEFILE.replace("@PREFIX@", prefix),
+        "CMakeLists.txt": _CMAKE.replace("@PREFIX@", prefix),
+        "README.md": _readme(prefix, functions, state, source or state.scenario),
+    }
+    written = [out / f"{prefix}.c", out / f"{prefix}.h"]
+    for name, text in files.items():
+        (out / name).write_text(text)
+        written.append(out / name)
+    write_check_data(out / "check_data.txt", functions, inputs)
+    written.append(out / "check_data.txt")
+    return written
+
+
+_MAKEFILE = """\
+# Builds lib@PREFIX@.a, lib@PREFIX@.so and the check program (generated by hqp-dex codegen).
+CC ?= cc
+AR ?= ar
+CFLAGS ?= -O2
+NAME = @PREFIX@
+
+all: lib$(NAME).a lib$(NAME).so
+
+$(NAME).o: $(NAME).c $(NAME).h
+\t$(CC) $(CFLAGS) -fPIC -c $(NAME).c -o $@
+
+lib$(NAME).a: $(NAME).o
+\t$(AR) rcs $@ $^
+
+lib$(NAME).so: $(NAME).o
+\t$(CC) -shared -o $@ $^ -lm
+
+check_$(NAME): check.c $(NAME).h lib$(NAME).a
+\t$(CC) $(CFLAGS) check.c lib$(NAME).a -lm -o $@
+
+check: all check_$(NAME)
+\t./check_$(NAME) check_data.txt
+
+bench: check_$(NAME)
+\t./check_$(NAME) check_data.txt --bench
+
+clean:
+\trm -f $(NAME).o lib$(NAME).a lib$(NAME).so check_$(NAME)
+
+.PHONY: all check bench clean
+"""
+
+_CMAKE = """\
+# Builds the static and shared @PREFIX@ libraries and the check (generated by hqp-dex codegen).
+cmake_minimum_required(VERSION 3.10)
+project(@PREFIX@ C)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+add_library(@PREFIX@_objects OBJECT @PREFIX@.c)
+set_target_properties(@PREFIX@_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
+add_library(@PREFIX@_static STATIC $<TARGET_OBJECTS:@PREFIX@_objects>)
+add_library(@PREFIX@_shared SHARED $<TARGET_OBJECTS:@PREFIX@_objects>)
+set_target_properties(@PREFIX@_static @PREFIX@_shared PROPERTIES OUTPUT_NAME @PREFIX@)
+target_link_libraries(@PREFIX@_shared m)
+add_executable(check_@PREFIX@ check.c)
+target_include_directories(check_@PREFIX@ PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(check_@PREFIX@ @PREFIX@_static m)
+enable_testing()
+add_test(NAME check COMMAND check_@PREFIX@ ${CMAKE_CURRENT_SOURCE_DIR}/check_data.txt)
+add_custom_target(check
+  COMMAND check_@PREFIX@ ${CMAKE_CURRENT_SOURCE_DIR}/check_data.txt
+  DEPENDS check_@PREFIX@)
+"""
+
+_CHECK_C = r"""/* Check and benchmark of the @PREFIX@ library (generated by hqp-dex codegen).
+ *
+ *   check_@PREFIX@ check_data.txt           compare every output with the Python values
+ *   check_@PREFIX@ check_data.txt --bench   also time every function
+ *
+ * Exit status: 0 when every output is within the tolerance, 1 when one is not, 2 on a bad
+ * data file or an evaluation error. */
+#define _POSIX_C_SOURCE 199309L
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "@PREFIX@.h"
+
+#define TOLERANCE @TOL@
+
+typedef struct {
+  const char *name;
+  int (*eval)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
+  int (*work)(casadi_int *, casadi_int *, casadi_int *, casadi_int *);
+  int (*checkout)(void);
+  void (*release)(int);
+  casadi_int (*n_in)(void);
+  casadi_int (*n_out)(void);
+  const casadi_int *(*sparsity_in)(casadi_int);
+  const casadi_int *(*sparsity_out)(casadi_int);
+  const char *(*name_in)(casadi_int);
+  const char *(*name_out)(casadi_int);
+} function_t;
+
+static const function_t FUNCTIONS[] = {
+@TABLE@
+};
+#define N_FUNCTIONS ((int)(sizeof FUNCTIONS / sizeof FUNCTIONS[0]))
+
+static double now(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static int compare_doubles(const void *a, const void *b) {
+  double x = *(const double *)a, y = *(const double *)b;
+  return (x > y) - (x < y);
+}
+
+static const function_t *find(const char *name) {
+  for (int k = 0; k < N_FUNCTIONS; ++k)
+    if (strcmp(FUNCTIONS[k].name, name) == 0) return &FUNCTIONS[k];
+  return NULL;
+}
+
+/* CasADi's generated sparsity: {nrow, ncol, 1} for a dense pattern (compressed), else
+ * {nrow, ncol, colind[ncol + 1], row[nnz]}. */
+static casadi_int nnz(const casadi_int *sp) {
+  return sp[2] == 1 ? sp[0] * sp[1] : sp[2 + sp[1]];
+}
+
+static int read_block(FILE *fp, const char *kind, const char *want, casadi_int size,
+                      double *values) {
+  char k[16], name[256];
+  long r, c;
+  if (fscanf(fp, "%15s %255s %ld %ld", k, name, &r, &c) != 4 || strcmp(k, kind) != 0 ||
+      strcmp(name, want) != 0 || (casadi_int)(r * c) != size) {
+    fprintf(stderr, "check: expected %s %s of %lld values in the data file\n", kind, want,
+            (long long)size);
+    return 1;
+  }
+  for (casadi_int i = 0; i < size; ++i)
+    if (fscanf(fp, "%lf", &values[i]) != 1) {
+      fprintf(stderr, "check: %s %s: value %lld missing\n", kind, want, (long long)i);
+      return 1;
+    }
+  return 0;
+}
+
+int main(int argc, char **argv) {
+  if (argc < 2) {
+    fprintf(stderr, "usage: %s check_data.txt [--bench]\n", argv[0]);
+    return 2;
+  }
+  int bench = argc > 2 && strcmp(argv[2], "--bench") == 0;
+  FILE *fp = fopen(argv[1], "r");
+  if (!fp) {
+    perror(argv[1]);
+    return 2;
+  }
+  char magic[64], version[16], word[32];
+  int n_functions = 0;
+  if (fscanf(fp, "%63s %15s %31s %d", magic, version, word, &n_functions) != 4 ||
+      strcmp(magic, "hqp_dex-codegen-check") != 0 || strcmp(word, "functions") != 0) {
+    fprintf(stderr, "check: %s is not a check-data file of hqp-dex codegen\n", argv[1]);
+    return 2;
+  }
+  double worst = 0.0;
+  const char *worst_where = "every output equal";
+  static char worst_buf[512];
+  int failed = 0;
+  for (int k = 0; k < n_functions; ++k) {
+    char name[256];
+    long n_in, n_out;
+    if (fscanf(fp, "%31s %255s %ld %ld", word, name, &n_in, &n_out) != 4 ||
+        strcmp(word, "function") != 0) {
+      fprintf(stderr, "check: function header %d missing\n", k);
+      return 2;
+    }
+    const function_t *f = find(name);
+    if (!f || f->n_in() != n_in || f->n_out() != n_out) {
+      fprintf(stderr, "check: the library has no function %s with %ld inputs and %ld outputs\n",
+              name, n_in, n_out);
+      return 2;
+    }
+    casadi_int sz_arg, sz_res, sz_iw, sz_w;
+    f->work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+    const casadi_real **arg = calloc((size_t)sz_arg, sizeof *arg);
+    casadi_real **res = calloc((size_t)sz_res, sizeof *res);
+    casadi_real **expected = calloc((size_t)n_out, sizeof *expected);
+    casadi_int *iw = calloc((size_t)(sz_iw > 0 ? sz_iw : 1), sizeof *iw);
+    casadi_real *w = calloc((size_t)(sz_w > 0 ? sz_w : 1), sizeof *w);
+    for (casadi_int i = 0; i < n_in; ++i) {
+      casadi_int size = nnz(f->sparsity_in(i));
+      casadi_real *v = calloc((size_t)(size > 0 ? size : 1), sizeof *v);
+      if (read_block(fp, "in", f->name_in(i), size, v)) return 2;
+      arg[i] = v;
+    }
+    for (casadi_int i = 0; i < n_out; ++i) {
+      casadi_int size = nnz(f->sparsity_out(i));
+      res[i] = calloc((size_t)(size > 0 ? size : 1), sizeof **res);
+      expected[i] = calloc((size_t)(size > 0 ? size : 1), sizeof **expected);
+      if (read_block(fp, "out", f->name_out(i), size, expected[i])) return 2;
+    }
+    int mem = f->checkout();
+    if (f->eval(arg, res, iw, w, mem)) {
+      fprintf(stderr, "check: %s failed to evaluate\n", name);
+      return 2;
+    }
+    double fworst = 0.0;
+    for (casadi_int i = 0; i < n_out; ++i) {
+      casadi_int size = nnz(f->sparsity_out(i));
+      for (casadi_int j = 0; j < size; ++j) {
+        double ref = expected[i][j];
+        double dev = fabs(res[i][j] - ref) / fmax(1.0, fabs(ref));
+        if (!(dev <= fworst)) fworst = isnan(dev) ? INFINITY : dev;
+        if (!(dev <= worst)) {
+          worst = isnan(dev) ? INFINITY : dev;
+          snprintf(worst_buf, sizeof worst_buf, "%s output %s entry %lld", name,
+                   f->name_out(i), (long long)j);
+          worst_where = worst_buf;
+        }
+      }
+    }
+    int ok = fworst <= TOLERANCE;
+    failed |= !ok;
+    printf("%-40s largest deviation %.3e %s", name, fworst, ok ? "ok" : "FAILED");
+    if (bench) {
+      enum { BATCHES = 15 };
+      double per_call[BATCHES];
+      long calls = 1;
+      double t0 = now();
+      while (now() - t0 < 0.02) {
+        for (long c = 0; c < calls; ++c) f->eval(arg, res, iw, w, mem);
+        calls *= 2;
+      }
+      for (int b = 0; b < BATCHES; ++b) {
+        double s = now();
+        for (long c = 0; c < calls; ++c) f->eval(arg, res, iw, w, mem);
+        per_call[b] = (now() - s) / (double)calls;
+      }
+      qsort(per_call, BATCHES, sizeof per_call[0], compare_doubles);
+      printf("   %10.3f us per call (median of %d batches of %ld)", 1e6 * per_call[BATCHES / 2],
+             BATCHES, calls);
+    }
+    printf("\n");
+    f->release(mem);
+    for (casadi_int i = 0; i < n_in; ++i) free((void *)arg[i]);
+    for (casadi_int i = 0; i < n_out; ++i) {
+      free(res[i]);
+      free(expected[i]);
+    }
+    free(arg);
+    free(res);
+    free(expected);
+    free(iw);
+    free(w);
+  }
+  fclose(fp);
+  printf("largest deviation %.3e (%s); tolerance %.0e: %s\n", worst, worst_where, TOLERANCE,
+         failed ? "FAILED" : "ok");
+  return failed ? 1 : 0;
+}
+"""
