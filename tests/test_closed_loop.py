@@ -12,6 +12,10 @@ import pytest
 from hqp_dex.problems.exchange import run_exchange
 from hqp_dex.sim.record import TIMING_CHANNELS
 
+# the modules that read the exchange's shared runs (conftest.exchange_runs) run on one
+# worker, so each run is simulated once (--dist loadgroup)
+pytestmark = pytest.mark.xdist_group("exchange_runs")
+
 
 @pytest.fixture(scope="module")
 def run(exchange_runs):

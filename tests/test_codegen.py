@@ -18,6 +18,10 @@ from hqp_dex.cli import main
 from hqp_dex.codegen import CHECK_TOLERANCE, read_check_data
 from hqp_dex.symbolic import BufferedFunction
 
+# one worker runs this module's tests: its shared runs are simulated once
+# (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("codegen")
+
 HAVE_CC = shutil.which("make") is not None and shutil.which("cc") is not None
 needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler and make on this machine")
 # the tests build without optimisation (a few seconds instead of ~15 s); the values are the

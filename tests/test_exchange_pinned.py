@@ -19,6 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# the modules that read the exchange's shared runs (conftest.exchange_runs) run on one
+# worker, so each run is simulated once (--dist loadgroup)
+pytestmark = pytest.mark.xdist_group("exchange_runs")
+
 PINNED = Path(__file__).with_name("data") / "exchange_pinned.npz"
 CONTROLLERS = ("projection", "hqp")
 CHANNELS = (

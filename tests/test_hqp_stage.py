@@ -20,6 +20,10 @@ from hqp_dex.hqp import HierarchicalSolver, Level
 from hqp_dex.problems.exchange import build_controller, build_cost, build_plant
 from hqp_dex.tasks import JointPosition, TaskContext
 
+# the modules that read the exchange's shared runs (conftest.exchange_runs) run on one
+# worker, so each run is simulated once (--dist loadgroup)
+pytestmark = pytest.mark.xdist_group("exchange_runs")
+
 LIMIT = math.radians(110)
 DT = 0.002
 

@@ -16,6 +16,10 @@ from hqp_dex.problems.lift.controllers import build_tasks, trajectory
 from hqp_dex.scenario import load_scenario, run_scenario
 from hqp_dex.tasks import TaskContext
 
+# one worker runs this module's tests: its shared runs are simulated once
+# (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("lift")
+
 
 @pytest.fixture(scope="module")
 def lift() -> LiftScenario:

@@ -26,6 +26,10 @@ from hqp_dex.robots.robot import RobotModel
 from hqp_dex.rows import Bounds, Inequality, LimitRows, TaskRows
 from hqp_dex.tasks import Task, TaskContext, TaskValue
 
+# one worker runs this module's tests: its shared runs are simulated once
+# (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("plugins")
+
 DT = 0.002  # [s]
 Q_MAX = 1.0  # [rad] the plug-in bound of joint 0
 REACH = Q_MAX + 0.5  # beyond it

@@ -16,6 +16,10 @@ from hqp_dex.cli import main
 from hqp_dex.hqp import HierarchicalSolver
 from hqp_dex.scenario import run_scenario
 
+# one worker runs this module's tests: its shared runs are simulated once
+# (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("recording")
+
 DURATION = 0.3  # the free tips' approach enters: transitions, two hierarchies a tick
 
 

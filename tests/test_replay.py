@@ -14,6 +14,10 @@ from hqp_dex.bench.replay import ACCURACIES, SHIFT_US, method_names, replay, wri
 from hqp_dex.cli import main
 from hqp_dex.exceptions import UnknownNameError
 
+# one worker runs this module's tests: its shared runs are simulated once
+# (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("replay")
+
 SHIPPED = REPO / "studies" / "data" / "exchange-hqp.parquet"
 
 

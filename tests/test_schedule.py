@@ -13,6 +13,10 @@ from hqp_dex.problems.exchange import build_controller, build_plant
 from hqp_dex.problems.exchange.controllers import build_schedule
 from hqp_dex.sim.runner import RunSettings, run_closed_loop
 
+# one worker runs this module's tests: its shared runs are simulated once
+# (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("schedule")
+
 
 def _frictional(exchange, tips):  # type: ignore[no-untyped-def]
     full = build_schedule(exchange)

@@ -16,6 +16,10 @@ from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
 from hqp_dex.robots import FingerSpec, GripperSpec, build_planar_grippers
 from hqp_dex.tasks import JointPosition, TaskContext
 
+# one worker runs this module's tests: its shared runs are simulated once
+# (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("supervisor")
+
 LIMIT = math.radians(110)
 JUMP_BOUND = 0.05  # [rad/s] largest commanded-velocity change between ticks at any event
 
