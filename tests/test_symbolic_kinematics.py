@@ -96,6 +96,27 @@ def test_random_tree_of_every_joint_type_matches_pinocchio(rng):
     _check_against_pinocchio(_random_tree(rng), rng)
 
 
+@pytest.mark.parametrize("which", ["planar", "spatial", "tree"])
+def test_mass_matrix_is_pinocchios_crba(which, exchange, rng):
+    robot = {
+        "planar": lambda: exchange.robot,
+        "spatial": build_spatial_arm_finger,
+        "tree": lambda: _random_tree(rng),
+    }[which]()
+    if which == "tree":  # an armature too: CRBA adds it to the diagonal
+        robot.model.armature = rng.uniform(0.0, 0.1, robot.nq)
+    fun = BufferedFunction(SymbolicKinematics(robot).function([], mass=True))
+    data = robot.model.createData()
+    worst = 0.0
+    for _ in range(10):
+        q = rng.uniform(-2.0, 2.0, robot.nq)
+        fun(q)
+        M = pin.crba(robot.model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T  # CRBA fills the upper triangle
+        worst = max(worst, float(np.abs(fun.output("M") - M).max() / np.abs(M).max()))
+    assert worst <= TOL, f"largest relative deviation from CRBA {worst:.2e}"
+
+
 def test_bare_pinocchio_model_gives_spatial_rows(rng):
     robot = _random_tree(rng)
     sym = SymbolicKinematics(robot.model)

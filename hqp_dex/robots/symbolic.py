@@ -13,7 +13,9 @@ Pinocchio's forward kinematics, as CasADi ``SX`` expressions of ``q``:
 - the kinematic Hessians ``dJ_f/dq`` (the manipulability gradient of eq. 31 needs them), by
   CasADi's automatic differentiation of ``J_f``;
 - the gravity torques ``g(q)`` of eq. (16), as the gradient of the potential energy
-  ``U(q) = -sum_b m_b g . c_b(q)`` (``c_b`` the centre of mass of body ``b``).
+  ``U(q) = -sum_b m_b g . c_b(q)`` (``c_b`` the centre of mass of body ``b``);
+- the joint-space inertia ``M(q)`` of eq. (16) (the second stage's inertial feedforward, the
+  plant's dynamics), summed over the bodies from their centre-of-mass and angular Jacobians.
 
 The pip wheel of Pinocchio (``pin``) has no ``pinocchio.casadi``; this module needs only the
 model's data. The supported joints are the one-degree-of-freedom revolute and prismatic ones
@@ -232,6 +234,32 @@ class SymbolicKinematics:
             U = U - m * ca.dot(g, c)
         return ca.gradient(U, self.q)
 
+    def mass_matrix(self) -> Any:
+        """Joint-space inertia ``M(q)`` of eq. (16), ``(nq, nq)`` SX [kg m^2, kg]:
+        ``sum_b m_b Jv_b^T Jv_b + Jw_b^T R_b I_b R_b^T Jw_b`` over the bodies (``Jv_b`` the
+        Jacobian of the centre of mass, ``Jw_b`` the angular rows of the body's joint, ``I_b``
+        the rotational inertia about the centre of mass in the body frame), plus the model's
+        ``armature`` on the diagonal (what Pinocchio's CRBA computes)."""
+        M = ca.SX.zeros(self.nq, self.nq)
+        for jid in range(1, self.model.njoints):
+            inertia = self.model.inertias[jid]
+            m = float(inertia.mass)
+            I_c = np.array(inertia.inertia, dtype=np.float64)
+            if m == 0.0 and not I_c.any():
+                continue
+            R = self._R[jid]
+            c = self._p[jid] + ca.mtimes(R, ca.SX(np.array(inertia.lever, dtype=np.float64)))
+            Jv = ca.jacobian(c, self.q)
+            Jw = ca.SX.zeros(3, self.nq)
+            for k in self._ancestors[jid]:
+                jt = self._joints[k - 1]
+                if jt.revolute:
+                    Jw[:, jt.index_q] = self._a[k]
+            I_w = ca.mtimes([R, ca.SX(I_c), R.T])
+            M = M + m * ca.mtimes(Jv.T, Jv) + ca.mtimes([Jw.T, I_w, Jw])
+        armature = np.array(self.model.armature, dtype=np.float64)
+        return M + ca.diag(ca.SX(armature)) if armature.any() else M
+
     # ------------------------------------------------------------------ functions
 
     def function(
@@ -240,11 +268,13 @@ class SymbolicKinematics:
         *,
         hessians: bool = False,
         gravity: bool = False,
+        mass: bool = False,
         name: str | None = None,
     ) -> ca.Function:
         """One ``casadi.Function`` of ``q`` with, per frame ``f``, the outputs ``p_f``
         ``(dim_p,)``, ``R_f`` ``(dim_p, dim_p)``, ``J_f`` ``(dim_twist, nq)`` (and ``H_f``,
-        ``(dim_twist * nq, nq)``, see :meth:`hessian`), then ``g`` ``(nq,)`` when asked.
+        ``(dim_twist * nq, nq)``, see :meth:`hessian`), then ``g`` ``(nq,)`` and ``M``
+        ``(nq, nq)`` (:meth:`mass_matrix`) when asked.
 
         Dense outputs with common-subexpression elimination: evaluate it through
         :class:`~hqp_dex.symbolic.BufferedFunction` on a per-tick path, or call it with
@@ -264,6 +294,9 @@ class SymbolicKinematics:
         if gravity:
             outs.append(self.gravity())
             names.append("g")
+        if mass:
+            outs.append(self.mass_matrix())
+            names.append("M")
         fname = name or f"kinematics_{self.name}"
         return dense_function(fname, [self.q], outs, ["q"], names)
 
