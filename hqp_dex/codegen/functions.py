@@ -7,7 +7,7 @@ input and output, the equations it implements):
 - ``<prefix>_grasp_kinematics(q, eta, delta_l)``: the matrices of eqs. (14)-(15) for every
   finger (:meth:`~hqp_dex.contact.GraspSystem.closure_function`);
 - ``<prefix>_robot_kinematics(q)``: the finger and palm frames' placements, eq. (2)
-  Jacobians, kinematic Hessians (eq. 31's gradient) and the eq. (16) gravity torques
+  Jacobians, kinematic Hessians (eq. 31's gradient), the eq. (16) gravity torques and inertia
   (:class:`~hqp_dex.robots.SymbolicKinematics`, from the Pinocchio model);
 - ``<prefix>_project(xi0, p)``: the plant's warm-started closest point on the object
   surface (:meth:`~hqp_dex.surfaces.Surface.projector`);
@@ -128,17 +128,18 @@ def library_functions(scene: Any, prefix: str, tasks: Sequence[Any] = ()) -> lis
     )
     frames = (*scene.robot.finger_frames, *scene.robot.palm_frames)
     kin = SymbolicKinematics(scene.robot, frames)
-    units: dict[str, str] = {"q": "rad", "g": "N m"}
+    units: dict[str, str] = {"q": "rad", "g": "N m", "M": "kg m^2"}
     notes: dict[str, str] = {}
     for f in frames:
         units |= {f"p_{f}": "m", f"R_{f}": "-", f"J_{f}": lin_ang, f"H_{f}": "per rad"}
         notes[f"H_{f}"] = f"row i + {t} j, column k: d J_{f}[i, j] / d q_k"
     out.append(
         LibraryFunction(
-            kin.function(hessians=True, gravity=True, name=f"{prefix}_robot_kinematics"),
+            kin.function(hessians=True, gravity=True, mass=True, name=f"{prefix}_robot_kinematics"),
             "Placement, Jacobian (eq. 2, base-frame twist (v, w)) and kinematic Hessian of "
             f"every finger and palm frame ({', '.join(frames)}), and the gravity torques g(q) "
-            "of eq. (16), derived from the robot's Pinocchio model.",
+            "and joint-space inertia M(q) of eq. (16), derived from the robot's Pinocchio "
+            "model.",
             units=units,
             notes=notes,
         )
