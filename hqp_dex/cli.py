@@ -37,6 +37,7 @@ from hqp_dex.exceptions import HqpDexError
 
 if TYPE_CHECKING:
     from hqp_dex.bench import HierarchyRecorder
+    from hqp_dex.scenario import Scenario
 
 __all__ = ["ArgumentError", "main"]
 
@@ -389,12 +390,31 @@ def _bench(args: argparse.Namespace, stage: list[str]) -> str:
     return "\n".join(lines)
 
 
+def _controller(sc: Scenario, name: str | None) -> str:
+    """``--controller``: ``name`` (default: the scenario's) checked against its controllers."""
+    choices = sc.controllers()
+    controller = sc.default_controller if name is None else name
+    if controller not in choices:
+        raise ArgumentError(
+            "--controller",
+            f"unknown controller {controller!r} of scenario {sc.name!r}; expected one of "
+            f"{sorted(choices)}",
+        )
+    return controller
+
+
 def _codegen(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
     import re
     import shutil
     import subprocess
 
-    from hqp_dex.codegen import library_functions, record_tick, tick_inputs, write_library
+    from hqp_dex.codegen import (
+        library_functions,
+        record_tick,
+        require_grasp_scene,
+        tick_inputs,
+        write_library,
+    )
     from hqp_dex.scenario import get
 
     cls = get(args.scenario)
@@ -408,20 +428,8 @@ def _codegen(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
     if args.check and make is None:
         raise ArgumentError("--check", "needs 'make' and a C compiler, but 'make' is not found")
     sc = cls.load(_scenario_file(args.scenario_file), overrides=_overrides(args.set))
-    missing = [a for a in ("robot", "system", "surface") if not hasattr(sc, a)]
-    if missing:
-        raise ArgumentError(
-            "scenario",
-            f"code generation needs a grasp scenario (robot, grasp system, object surface); "
-            f"{sc.name!r} has no {', '.join(missing)}",
-        )
-    controller = sc.default_controller if args.controller is None else args.controller
-    if controller not in sc.controllers():
-        raise ArgumentError(
-            "--controller",
-            f"unknown controller {controller!r} of scenario {sc.name!r}; expected one of "
-            f"{sorted(sc.controllers())}",
-        )
+    require_grasp_scene(sc)  # before the run: a scenario without the functions fails now
+    controller = _controller(sc, args.controller)
     if time < sc.step:
         raise ArgumentError(
             "--time", f"expected at least one control step ({sc.step:g} s) but got {args.time!r}"
@@ -505,14 +513,7 @@ def _run(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
         _out(args.out, Path())
     overrides = _overrides(args.set)
     sc = cls.load(_scenario_file(args.scenario_file), overrides=overrides)
-    choices = sc.controllers()
-    controller = sc.default_controller if args.controller is None else args.controller
-    if controller not in choices:
-        raise ArgumentError(
-            "--controller",
-            f"unknown controller {controller!r} of scenario {sc.name!r}; expected one of "
-            f"{sorted(choices)}",
-        )
+    controller = _controller(sc, args.controller)
     out = _out(args.out, Path("runs") / f"{sc.name}-{controller}")
     if duration is not None and round(duration / sc.step) < 1:
         raise ArgumentError(
@@ -521,7 +522,7 @@ def _run(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
         )
     plant = sc.build_plant()
     _check_memory(
-        choices[controller].duration if duration is None else duration,
+        sc.controllers()[controller].duration if duration is None else duration,
         sc.step,
         _bytes_per_tick(plant.nq, plant.N, _dim_eta(sc), MAX_TASKS)
         + (RECORDING_BYTES_PER_TICK if record_file is not None else 0.0),

@@ -148,3 +148,16 @@ def test_bad_arguments_write_nothing(args, says, repo_tmp, capsys):
 def test_an_unknown_scenario_is_refused(repo_tmp, capsys):
     assert main(["codegen", "no_such_scenario", "--out", str(repo_tmp / "lib")]) == 2
     assert "no_such_scenario" in capsys.readouterr().err
+
+
+def test_a_scenario_without_a_grasp_system_is_refused_naming_what_it_lacks(exchange):
+    from hqp_dex.codegen import require_grasp_scene
+    from hqp_dex.exceptions import ScenarioError
+
+    class Bare:
+        name = "bare"
+        robot = exchange.robot
+
+    with pytest.raises(ScenarioError, match="'bare' has no system, surface"):
+        require_grasp_scene(Bare())
+    require_grasp_scene(exchange)  # the exchange has all three

@@ -7,6 +7,7 @@ from hqp_dex.codegen.functions import (
     TickState,
     library_functions,
     record_tick,
+    require_grasp_scene,
     tick_inputs,
 )
 from hqp_dex.codegen.library import (
@@ -23,6 +24,7 @@ __all__ = [
     "library_functions",
     "read_check_data",
     "record_tick",
+    "require_grasp_scene",
     "tick_inputs",
     "write_check_data",
     "write_library",

@@ -34,7 +34,14 @@ from hqp_dex.symbolic import c_identifier, dense_function
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["LibraryFunction", "TickState", "library_functions", "record_tick", "tick_inputs"]
+__all__ = [
+    "LibraryFunction",
+    "TickState",
+    "library_functions",
+    "record_tick",
+    "require_grasp_scene",
+    "tick_inputs",
+]
 
 
 @dataclass(frozen=True)
@@ -69,6 +76,22 @@ def _renamed(f: ca.Function, name: str) -> ca.Function:
     return dense_function(name, args, outs, names_in, names_out)
 
 
+def require_grasp_scene(scene: Any) -> None:
+    """Check that ``scene`` is a grasp scenario (robot, grasp system, object surface): what
+    :func:`library_functions` generates code from.
+
+    Raises:
+        ScenarioError: naming what the scenario lacks.
+    """
+    missing = [a for a in ("robot", "system", "surface") if not hasattr(scene, a)]
+    if missing:
+        raise ScenarioError(
+            "scenario",
+            "code generation needs a grasp scenario (robot, grasp system, object surface); "
+            f"{getattr(scene, 'name', type(scene).__name__)!r} has no {', '.join(missing)}",
+        )
+
+
 def library_functions(scene: Any, prefix: str, tasks: Sequence[Any] = ()) -> list[LibraryFunction]:
     """The functions the C library of a grasp scenario exports.
 
@@ -83,13 +106,7 @@ def library_functions(scene: Any, prefix: str, tasks: Sequence[Any] = ()) -> lis
     """
     from hqp_dex.robots.symbolic import SymbolicKinematics
 
-    for attr in ("robot", "system", "surface"):
-        if not hasattr(scene, attr):
-            raise ScenarioError(
-                "scenario",
-                f"code generation needs a grasp scenario (robot, grasp system, object surface); "
-                f"{type(scene).__name__} has no {attr!r}",
-            )
+    require_grasp_scene(scene)
     sp = scene.robot.space
     sys_ = scene.system
     N, t, d = sys_.N, sp.dim_twist, sp.dim_p
