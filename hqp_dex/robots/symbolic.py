@@ -260,6 +260,85 @@ class SymbolicKinematics:
         armature = np.array(self.model.armature, dtype=np.float64)
         return M + ca.diag(ca.SX(armature)) if armature.any() else M
 
+    def nonlinear_effects(self, v: Any) -> Any:
+        """Coriolis, centrifugal and gravity torques ``C(q, v) v + g(q)`` of eq. (16), ``(nq,
+        1)`` SX of :attr:`q` and the velocity ``v`` ``(nq, 1)`` [rad/s or m/s] (Pinocchio's
+        ``nonLinearEffects``): the recursive Newton-Euler algorithm with zero acceleration and
+        the base accelerated by ``-g``, in each joint's own frame (linear in the number of
+        joints, unlike differentiating ``M``)."""
+        model = self.model
+        n = model.njoints
+        g = np.array(model.gravity.linear, dtype=np.float64)
+        lin: list[Any] = [ca.SX.zeros(3)] * n  # spatial velocity, linear part
+        ang: list[Any] = [ca.SX.zeros(3)] * n  # spatial velocity, angular part
+        acc_l: list[Any] = [ca.SX(-g)] + [ca.SX.zeros(3)] * (n - 1)
+        acc_a: list[Any] = [ca.SX.zeros(3)] * n
+        f_l: list[Any] = [ca.SX.zeros(3)] * n
+        f_a: list[Any] = [ca.SX.zeros(3)] * n
+        Rl: list[Any] = [ca.SX.eye(3)] * n  # rotation child -> parent of joint i
+        pl: list[Any] = [ca.SX.zeros(3)] * n  # child origin in the parent joint's frame [m]
+        for jt in self._joints:
+            i = self._joints.index(jt) + 1
+            qj, vj = self.q[jt.index_q], v[jt.index_q]
+            a = ca.SX(jt.axis)
+            if jt.revolute:
+                R = ca.mtimes(ca.SX(jt.R0), _axis_rotation(jt.axis, qj))
+                p = ca.SX(jt.p0)
+                s_l, s_a = ca.SX.zeros(3), a * vj
+            else:
+                R = ca.SX(jt.R0)
+                p = ca.SX(jt.p0) + ca.mtimes(ca.SX(jt.R0), a * qj)
+                s_l, s_a = a * vj, ca.SX.zeros(3)
+            Rl[i], pl[i] = R, p
+            k = jt.parent
+            # the parent's motion in this joint's frame (SE3 actInv), plus the joint's
+            w_i = ca.mtimes(R.T, ang[k]) + s_a
+            v_i = ca.mtimes(R.T, lin[k] - ca.cross(p, ang[k])) + s_l
+            al = ca.mtimes(R.T, acc_l[k] - ca.cross(p, acc_a[k]))
+            aa = ca.mtimes(R.T, acc_a[k])
+            # + v_i x (S qd)
+            al = al + ca.cross(w_i, s_l) + ca.cross(v_i, s_a)
+            aa = aa + ca.cross(w_i, s_a)
+            lin[i], ang[i], acc_l[i], acc_a[i] = v_i, w_i, al, aa
+            inertia = model.inertias[i]
+            m = float(inertia.mass)
+            c = ca.SX(np.array(inertia.lever, dtype=np.float64))
+            Ic = ca.SX(np.array(inertia.inertia, dtype=np.float64))
+
+            def apply(vl: Any, va: Any, m: float = m, c: Any = c, Ic: Any = Ic) -> Any:
+                fl = m * (vl - ca.cross(c, va))
+                return fl, ca.mtimes(Ic, va) + ca.cross(c, fl)
+
+            fl, fa = apply(al, aa)
+            hl, ha = apply(v_i, w_i)
+            f_l[i] = fl + ca.cross(w_i, hl)
+            f_a[i] = fa + ca.cross(w_i, ha) + ca.cross(v_i, hl)
+        tau = [ca.SX(0.0)] * self.nq
+        for i in range(n - 1, 0, -1):
+            jt = self._joints[i - 1]
+            a = ca.SX(jt.axis)
+            tau[jt.index_q] = ca.dot(a, f_a[i] if jt.revolute else f_l[i])
+            k = jt.parent
+            fl = ca.mtimes(Rl[i], f_l[i])
+            f_l[k] = f_l[k] + fl
+            f_a[k] = f_a[k] + ca.mtimes(Rl[i], f_a[i]) + ca.cross(pl[i], fl)
+        return ca.vertcat(*tau)
+
+    def forward_dynamics(self, v: Any, tau: Any) -> Any:
+        """Joint accelerations ``M(q)^-1 (tau - C(q, v) v - g(q))``, ``(nq, 1)`` SX (what
+        Pinocchio's ABA computes): an unrolled ``L D L^T`` factorisation of ``M`` per
+        kinematic tree (the blocks of ``M``'s structural sparsity), so that the expression
+        stays small for several robots in one model."""
+        M = self.mass_matrix()
+        rhs = tau - self.nonlinear_effects(v)
+        out = [ca.SX(0.0)] * self.nq
+        for block in _blocks(M.sparsity()):
+            A = M[block, block]
+            x = _ldl_solve(A, rhs[block])
+            for k, i in enumerate(block):
+                out[i] = x[k]
+        return ca.vertcat(*out)
+
     # ------------------------------------------------------------------ functions
 
     def function(
@@ -336,3 +415,46 @@ class SymbolicKinematics:
 
     def __repr__(self) -> str:
         return f"SymbolicKinematics({self.name!r}, nq={self.nq}, frames={list(self.frames)})"
+
+
+def _blocks(sp: ca.Sparsity) -> list[list[int]]:
+    """The index sets of the connected components of a symmetric sparsity pattern (the
+    kinematic trees of a joint-space inertia), each sorted."""
+    n = sp.size1()
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in zip(sp.row(), sp.get_col(), strict=True):
+        ri, rj = root(int(i)), root(int(j))
+        if ri != rj:
+            parent[ri] = rj
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return sorted(groups.values())
+
+
+def _ldl_solve(A: Any, b: Any) -> list[Any]:
+    """``A^-1 b`` for a symmetric positive-definite ``A`` ``(n, n)`` SX by an unrolled
+    ``L D L^T`` factorisation (no pivoting; an inertia matrix needs none)."""
+    n = A.size1()
+    L = [[ca.SX(0.0)] * n for _ in range(n)]
+    D = [ca.SX(0.0)] * n
+    for j in range(n):
+        D[j] = A[j, j] - sum((L[j][k] * L[j][k] * D[k] for k in range(j)), ca.SX(0.0))
+        for i in range(j + 1, n):
+            L[i][j] = (A[i, j] - sum((L[i][k] * L[j][k] * D[k] for k in range(j)), ca.SX(0.0))) / D[
+                j
+            ]
+    y = [ca.SX(0.0)] * n
+    for i in range(n):
+        y[i] = b[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0.0))
+    x = [ca.SX(0.0)] * n
+    for i in reversed(range(n)):
+        x[i] = y[i] / D[i] - sum((L[k][i] * x[k] for k in range(i + 1, n)), ca.SX(0.0))
+    return x
