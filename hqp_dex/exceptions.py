@@ -223,6 +223,25 @@ class SolverError(HqpDexError, RuntimeError):
         super().__init__(f"solver {solver!r} failed: {message}")
 
 
+class CompileError(HqpDexError, RuntimeError):
+    """The C compiler failed on a generated function (the compiled backend).
+
+    Attributes:
+        function: Name of the generated function.
+        compiler: The compiler command.
+        output: What the compiler printed (its last lines).
+    """
+
+    def __init__(self, function: str, compiler: str, output: str) -> None:
+        self.function = function
+        self.compiler = compiler
+        self.output = output
+        super().__init__(
+            f"compiling the generated function {function!r} with {compiler!r} failed "
+            f"(the 'vm' backend needs no compiler):\n{output}"
+        )
+
+
 def _describe(value: object) -> str:
     """``value`` for an error message: its repr and type when short, else its type only."""
     kind = type(value).__name__
