@@ -22,14 +22,24 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
-from hqp_dex.exceptions import ConvergenceError, ModelError
+from hqp_dex.exceptions import ConvergenceError, ModelError, UnknownNameError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.sim.contact import ForceSensor, TipContact
 from hqp_dex.surfaces.surface import Surface
+from hqp_dex.symbolic import BufferedFunction
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["ContactState", "Plant", "RigidObject"]
+__all__ = ["PLANT_BACKENDS", "ContactState", "Plant", "RigidObject"]
+
+PLANT_BACKENDS = ("python", "vm", "c")
+"""How :meth:`Plant.step` is evaluated: ``"python"`` (Pinocchio and numpy, the reference),
+``"vm"`` or ``"c"`` (the fused step of :mod:`hqp_dex.sim.fused` through CasADi's virtual
+machine or compiled C, :mod:`hqp_dex.codegen.backend`)."""
+
+RESIDUAL_TOL = 1e-10
+"""Largest closest-point residual [m] the fused step accepts; above it the step is redone by
+the Python path, whose robust search handles a warm start that was not close enough."""
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -92,9 +102,19 @@ class Plant:
         sensor: Normal-force sensor model (noise and bias) of every tip.
         seed: Seed of the sensor noise.
         gravity: Gravity in the plane [m/s^2]; default: the robot model's, else ``(0, -9.81)``.
+        backend: One of :data:`PLANT_BACKENDS`. With ``"vm"`` or ``"c"`` (a plant with a
+            robot, an object and tips) each step is one call of the fused step function; a
+            step whose warm-started closest points did not converge is redone by the Python
+            path (counted in :attr:`fallback_steps`).
+
+    Attributes:
+        backend: The backend that evaluates the steps.
+        fallback_steps: Steps of a fused backend that the Python path redid.
 
     Raises:
         ModelError: a spatial robot or surface, tips without an object, unknown tip frames.
+        UnknownNameError: an unknown backend.
+        CompileError: the ``"c"`` backend without a working C compiler.
     """
 
     def __init__(
@@ -106,14 +126,17 @@ class Plant:
         sensor: ForceSensor | None = None,
         seed: int = 0,
         gravity: ArrayLike | None = None,
+        backend: str = "python",
     ) -> None:
+        if backend not in PLANT_BACKENDS:
+            raise UnknownNameError("plant backend", str(backend), list(PLANT_BACKENDS))
         if robot is not None and not robot.space.is_planar:
             raise ModelError("the plant simulates planar systems; got a spatial robot")
         if tips and (robot is None or obj is None):
             raise ModelError("fingertip contacts need both a robot and an object")
         self.robot = robot
         self.obj = obj
-        self.tips = tuple(tips)
+        self._tips = tuple(tips)
         self.sensor = sensor or ForceSensor()
         self.rng = np.random.default_rng(seed)
         self.nq = robot.nq if robot is not None else 0
@@ -136,18 +159,104 @@ class Plant:
         self._i_v = slice(n + 3, 2 * n + 3)
         self._i_vo = slice(2 * n + 3, 2 * n + 5)
         self._i_w = 2 * n + 5
-        self.x = np.zeros(2 * n + 6)
-        self.t = 0.0
-        self._xi = np.zeros((self.N, 1))
-        self._anchor = np.full((self.N, 2), np.nan)  # object-frame material points
         self._tau = np.zeros(n)
-        self._contact = self._empty_contact()
         self._zero_tau = np.zeros(n)
         # the sensors' last delay + 1 true normal forces (a ring; slot _slot is the newest)
         self._history = np.zeros((self.sensor.delay + 1, self.N))
         self._slot = 0
+        self.backend = "python"
+        self.fallback_steps = 0
+        self._fused: BufferedFunction | None = None
+        self._bind_state()
+        self.t = 0.0
+        self._dt = math.nan
+        if backend != "python":
+            self.use_backend(backend)
+
+    def use_backend(self, backend: str) -> None:
+        """Evaluate the steps with ``backend`` (one of :data:`PLANT_BACKENDS`) from now on;
+        the state is kept. A plant without robot, object or tips has nothing to fuse and
+        stays on ``"python"``.
+
+        Raises:
+            UnknownNameError: an unknown backend.
+            CompileError: ``"c"`` without a working C compiler (the plant is unchanged).
+        """
+        if backend not in PLANT_BACKENDS:
+            raise UnknownNameError("plant backend", str(backend), list(PLANT_BACKENDS))
+        fused: BufferedFunction | None = None
+        if backend != "python" and self.robot is not None and self.obj is not None and self.N:
+            from hqp_dex.codegen.backend import buffered
+            from hqp_dex.sim.fused import plant_step_function, step_parameters
+
+            fused = buffered(plant_step_function(self), backend)  # type: ignore[arg-type]
+            fused.inputs[3][:] = step_parameters(self)
+        else:
+            backend = "python"
+        state, cs = self._s.copy(), self._contact
+        self._fused = fused
+        self._bind_state()
+        self._s[:] = state
+        new = self._contact
+        for key in ("force_normal", "force_tangential", "delta_l", "points", "normals"):
+            getattr(new, key)[...] = getattr(cs, key)
+        new.in_contact[:] = cs.in_contact
+        new.slipping[:] = cs.slipping
+        self.backend = backend
+        self._dt = math.nan
+
+    def _bind_state(self) -> None:
+        """The state lives in one packed vector (the fused step's input buffer, so that a
+        step copies nothing in); ``x``, the warm starts and the anchors are views of it, and
+        the contact record views the fused step's outputs."""
+        from hqp_dex.sim.fused import state_layout
+
+        n, N = self.nq, self.N
+        lay = state_layout(n, N)
+        f = self._fused
+        self._s = f.inputs[0] if f is not None else np.zeros(2 * n + 6 + 4 * N)
+        self.x = self._s[lay["x"]]
+        self._xi = self._s[lay["xi"]].reshape(N, 1)
+        self._anchor = self._s[lay["anchor"]].reshape(N, 2)  # object-frame material points
+        self._anchored = self._s[lay["anchored"]]  # 1.0: the tip has its anchor
+        if f is not None:
+            o = f.outputs
+            self._s_next, self._status = o[0], o[1]
+            self._contact = ContactState(
+                in_contact=np.zeros(N, dtype=bool),
+                force_normal=o[6],
+                force_tangential=o[7],
+                delta_l=o[2],
+                xi=self._xi,
+                points=o[3],
+                normals=o[4],
+                slipping=np.zeros(N, dtype=bool),
+            )
+            self._contact.delta_l[:] = -np.inf
+        else:
+            self._contact = self._empty_contact()
 
     # ------------------------------------------------------------------ state
+
+    @property
+    def tips(self) -> tuple[TipContact, ...]:
+        """The tips' contact parameters; replacing them (same frames, e.g. a friction fault)
+        takes effect at the next step with every backend."""
+        return self._tips
+
+    @tips.setter
+    def tips(self, tips: Sequence[TipContact]) -> None:
+        new = tuple(tips)
+        if [t.frame for t in new] != [t.frame for t in self._tips]:
+            raise ModelError(
+                f"the tips can change their parameters but not their frames: expected "
+                f"{[t.frame for t in self._tips]}, got {[t.frame for t in new]}"
+            )
+        self._tips = new
+        if self._fused is not None:
+            from hqp_dex.sim.fused import step_parameters
+
+            self._fused.inputs[3][:] = step_parameters(self)
 
     @property
     def q(self) -> FloatArray:
@@ -187,7 +296,8 @@ class Plant:
         self.x[self._i_vo] = twist[:2]
         self.x[self._i_w] = twist[2]
         self.t = float(t)
-        self._anchor[:] = np.nan
+        self._anchor[:] = 0.0
+        self._anchored[:] = 0.0
         if self.N:
             self._locate(self.x, robust=True)
         self._post_step()
@@ -197,13 +307,28 @@ class Plant:
 
     def step(self, tau: ArrayLike, dt: float) -> None:
         """Advance by ``dt`` [s] with joint torques ``tau`` [N m] held constant (RK4)."""
+        f = self._fused
+        if f is not None and type(tau) is np.ndarray and tau.shape == self._tau.shape:
+            # the hot path: one call; the slow checks only when the status says so
+            i = f.inputs
+            i[1][:] = tau
+            if dt != self._dt:
+                i[2][0] = self._dt = dt
+            f.eval()
+            if self._status[0] <= RESIDUAL_TOL:
+                self._accept(dt)
+                return
         tau_a = as_array("tau", tau, (self.nq,))
+        if f is not None:
+            if not np.isfinite(self._s_next).all():
+                raise ModelError(f"the plant state became non-finite at t = {self.t + dt:.4f} s")
+            self.fallback_steps += 1  # a closest point did not converge: the Python step
         x = self.x
         k1 = self._deriv(x, tau_a)
         k2 = self._deriv(x + 0.5 * dt * k1, tau_a)
         k3 = self._deriv(x + 0.5 * dt * k2, tau_a)
         k4 = self._deriv(x + dt * k3, tau_a)
-        self.x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        self.x[:] = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         if not np.all(np.isfinite(self.x)):
             raise ModelError(f"the plant state became non-finite at t = {self.t + dt:.4f} s")
         self.t += dt
@@ -211,6 +336,17 @@ class Plant:
         if self.sensor.delay:
             self._slot = (self._slot + 1) % self._history.shape[0]
             self._history[self._slot] = self._contact.force_normal
+
+    def _accept(self, dt: float) -> None:
+        """Take the fused step's result as the new state."""
+        self._s[:] = self._s_next
+        self.t += dt
+        cs = self._contact
+        np.greater(self._fused.outputs[5], 0.5, out=cs.in_contact)  # type: ignore[union-attr]
+        np.greater(self._fused.outputs[8], 0.5, out=cs.slipping)  # type: ignore[union-attr]
+        if self.sensor.delay:
+            self._slot = (self._slot + 1) % self._history.shape[0]
+            self._history[self._slot] = cs.force_normal
 
     def contacts(self) -> ContactState:
         """Contact quantities at the current state (after the last :meth:`step`/:meth:`reset`)."""
@@ -345,7 +481,7 @@ class Plant:
                 F = f_n * nrm
                 f_t = 0.0
                 slipping = False
-                if tip.frictional and not np.isnan(self._anchor[i, 0]):
+                if tip.frictional and self._anchored[i]:
                     tang = R @ t_loc
                     a_w = p_o + R @ self._anchor[i]
                     delta_t = float(tang @ (c_w - a_w))
@@ -389,11 +525,13 @@ class Plant:
             if not tip.frictional:
                 continue
             if not cs.in_contact[i]:
-                self._anchor[i] = np.nan
+                self._anchor[i] = 0.0
+                self._anchored[i] = 0.0
                 continue
             c_loc = R.T @ (cs.points[i] - p_o)
-            if np.isnan(self._anchor[i, 0]):
+            if not self._anchored[i]:
                 self._anchor[i] = c_loc  # contact begins: stick where it touched
+                self._anchored[i] = 1.0
                 continue
             if cs.slipping[i]:
                 # slide the anchor so that the stick spring holds exactly mu f_n
