@@ -33,7 +33,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hqp_dex.exceptions import HqpDexError
+from hqp_dex.exceptions import CompileError, HqpDexError
 
 if TYPE_CHECKING:
     from hqp_dex.bench import HierarchyRecorder
@@ -116,6 +116,13 @@ def _parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="record every hierarchy the HQP first stage solves to FILE (Parquet; an HQP "
         "controller only)",
+    )
+    r.add_argument(
+        "--backend",
+        default=None,
+        help="how the plant's steps are evaluated: c (generated C, compiled once into a "
+        "cache), vm (CasADi's virtual machine) or python (the Pinocchio reference); default c "
+        "where a C compiler is found, else vm",
     )
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     r.add_argument("--no-figures", action="store_true", help="do not write the PNG figures")
@@ -403,6 +410,26 @@ def _controller(sc: Scenario, name: str | None) -> str:
     return controller
 
 
+def _backend(name: str | None) -> str:
+    """``--backend``: ``c``, ``vm``, ``python`` or the default (``c`` where a C compiler is
+    found, else ``vm`` with a one-line notice on stderr)."""
+    from hqp_dex.codegen.backend import BACKENDS, resolve_backend
+
+    if name == "python":
+        return name
+    if name is not None and name not in BACKENDS:
+        raise ArgumentError(
+            "--backend", f"expected one of {[*BACKENDS, 'python']} but got {name!r}"
+        )
+    try:
+        backend, notice = resolve_backend(name)
+    except CompileError as exc:
+        raise ArgumentError("--backend", str(exc)) from None
+    if notice is not None:
+        print(notice, file=sys.stderr)
+    return backend
+
+
 def _codegen(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
     import re
     import shutil
@@ -514,6 +541,7 @@ def _run(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
     overrides = _overrides(args.set)
     sc = cls.load(_scenario_file(args.scenario_file), overrides=overrides)
     controller = _controller(sc, args.controller)
+    backend = _backend(args.backend)
     out = _out(args.out, Path("runs") / f"{sc.name}-{controller}")
     if duration is not None and round(duration / sc.step) < 1:
         raise ArgumentError(
@@ -562,6 +590,7 @@ def _run(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
             progress=not args.no_progress,
             figures=not args.no_figures,
             prepare=prepare,
+            backend=backend,
         )
     finally:
         for r in recorders:
@@ -574,7 +603,7 @@ def _run(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
         f"p99 {s['tick_time_us']['p99']:.0f} us "
         f"(first stage: median {s['first_stage_time_us']['median']:.0f} us)",
         f"  plant step:      median {s['plant_step_time_us']['median']:.0f} us, "
-        f"p99 {s['plant_step_time_us']['p99']:.0f} us",
+        f"p99 {s['plant_step_time_us']['p99']:.0f} us ({s['backend']} backend)",
         f"  object error max: {s['object_position_error_max_m'] * 1e3:.3f} mm, "
         f"{math.degrees(s['object_orientation_error_max_rad']):.3f} deg",
         f"  force error max {s['force_error_max_N']:.3f} N; contacts lost {s['contacts_lost']}; "

@@ -13,19 +13,29 @@ projected on the normal, with ``f_ni`` the measured normal force, and ``g_i`` th
 The integral runs only while the finger is force-controlled (in contact). Joints that belong to
 no finger (the trunks) follow ``tau = K_p (q_d - q) - K_d q_dot + g(q)``, plus (optionally, on
 by default) the feedforward ``J_t^T f_d`` of the desired contact forces of their fingers.
+
+:meth:`ParallelForcePosition.torques` evaluates it with Pinocchio (the reference);
+:meth:`ParallelForcePosition.use_backend` switches it to one fused CasADi function of the same
+terms (:meth:`ParallelForcePosition.symbolic`), evaluated by CasADi's virtual machine or as
+compiled C (:mod:`hqp_dex.codegen.backend`): the second stage of the compiled loop.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
 from hqp_dex.exceptions import ModelError
 from hqp_dex.robots.robot import RobotModel
+
+if TYPE_CHECKING:
+    from hqp_dex.symbolic import BufferedFunction
 
 FloatArray = NDArray[np.float64]
 
@@ -90,6 +100,97 @@ class ParallelForcePosition:
         self._zeros = np.zeros(robot.model.nv)
         self._fids = [robot.frame_id(t) for t in self.tips]
         self._pids = [robot.frame_id(p) for p in self.palm_of]
+        self.backend = "python"
+        self._fused: BufferedFunction | None = None
+        self._eye = np.eye(len(self.tips))
+        self._zero_n = np.zeros(len(self.tips))
+
+    # ------------------------------------------------------------------ fused
+
+    SYMBOLIC_INPUTS = (
+        "q", "q_dot", "q_d", "q_dot_d", "q_ddot_d", "f_measured", "f_desired", "normals",
+        "force_controlled", "integral", "integral_projector", "tangential_desired", "dt",
+    )  # fmt: skip
+    """Inputs of :meth:`symbolic`, in the order and units of :meth:`torques` (``q_dot_d`` and
+    ``q_ddot_d`` zero and ``integral_projector`` the identity for the printed eq. 16;
+    ``force_controlled`` 0/1; ``integral`` the force integrals before the tick, ``(N,)``)."""
+
+    def symbolic(self, name: str = "second_stage") -> ca.Function:
+        """Eq. (16) for every finger and the joint PD as one CasADi function of
+        :data:`SYMBOLIC_INPUTS`, with outputs ``tau`` ``(nq,)`` [N m] and the updated
+        force integrals ``(N,)`` [N s]; equal to :meth:`torques` to rounding (tested)."""
+        from hqp_dex.robots.symbolic import SymbolicKinematics
+
+        robot, g = self.robot, self.gains
+        n, N, d = robot.nq, len(self.tips), robot.space.dim_p
+        frames = sorted(set(self.tips) | set(self.palm_of))
+        kin = SymbolicKinematics(robot, frames)
+        q = kin.q
+        sym = {k: ca.SX.sym(k, n) for k in ("q_dot", "q_d", "q_dot_d", "q_ddot_d")}
+        f_m, f_d = ca.SX.sym("f_measured", N), ca.SX.sym("f_desired", N)
+        normals = ca.SX.sym("normals", N, d)
+        fc, integral = ca.SX.sym("force_controlled", N), ca.SX.sym("integral", N)
+        P = ca.SX.sym("integral_projector", N, N)
+        f_t, dt = ca.SX.sym("tangential_desired", N), ca.SX.sym("dt")
+        at_q = ca.Function("at_q", [q], [e for f in frames for e in kin.placement(f)])
+        pose = dict(zip(frames, zip(*[iter(at_q(q))] * 2, strict=True), strict=True))
+        pose_d = dict(zip(frames, zip(*[iter(at_q(sym["q_d"]))] * 2, strict=True), strict=True))
+        tau = kin.gravity() + ca.mtimes(kin.mass_matrix(), sym["q_ddot_d"])
+        o = [int(j) for j in self.other_joints]
+        v_err = sym["q_dot_d"] - sym["q_dot"]
+        trunk = [ca.SX(0.0)] * n
+        for j in o:
+            trunk[j] = g.trunk_kp * (sym["q_d"][j] - q[j]) + g.trunk_kd * v_err[j]
+        tau = tau + ca.vertcat(*trunk)
+        df_all = ca.if_else(fc > 0.5, f_d - f_m, ca.SX.zeros(N))
+        integral_next = integral + ca.mtimes(P, df_all) * dt
+        for i, (tip, palm) in enumerate(zip(self.tips, self.palm_of, strict=True)):
+            (pp, Rp), (pt, _) = pose[palm], pose[tip]
+            (pp_d, Rp_d), (pt_d, _) = pose_d[palm], pose_d[tip]
+            rel = ca.mtimes(Rp.T, pt - pp)
+            rel_d = ca.mtimes(Rp_d.T, pt_d - pp_d)
+            F = g.k_P * ca.mtimes(Rp, rel_d - rel)
+            inward = -normals[i, :].T
+            f_ff = f_d[i] * inward
+            if d == 2:
+                f_ff = f_ff + f_t[i] * ca.vertcat(-normals[i, 1], normals[i, 0])
+            on = fc[i] > 0.5
+            F = F + ca.if_else(
+                on, f_ff + (g.k_F * df_all[i] + g.k_I * integral_next[i]) * inward, 0.0
+            )
+            J = kin.jacobian(tip)[:d, :]
+            jj = [int(j) for j in self.finger_joints[i]]
+            add = [ca.SX(0.0)] * n
+            JF = ca.mtimes(J.T, F)
+            for j in jj:
+                add[j] = JF[j] + g.k_d * v_err[j]
+            if g.trunk_force_feedforward:
+                Jf = ca.mtimes(J.T, ca.if_else(on, f_ff, 0.0))
+                for j in o:
+                    add[j] = add[j] + Jf[j]
+            tau = tau + ca.vertcat(*add)
+        ins = [q, sym["q_dot"], sym["q_d"], sym["q_dot_d"], sym["q_ddot_d"], f_m, f_d, normals]
+        ins += [fc, integral, P, f_t, dt]
+        return ca.Function(
+            name, ins, [ca.densify(tau), ca.densify(integral_next)],
+            list(self.SYMBOLIC_INPUTS), ["tau", "integral_next"], {"cse": True},
+        )  # fmt: skip
+
+    def use_backend(self, backend: str) -> None:
+        """Evaluate :meth:`torques` by ``backend``: ``"python"`` (Pinocchio), ``"vm"`` or
+        ``"c"`` (the fused :meth:`symbolic` function).
+
+        Raises:
+            UnknownNameError: an unknown backend.
+            CompileError: ``"c"`` without a working C compiler.
+        """
+        from hqp_dex.codegen.backend import buffered
+        from hqp_dex.exceptions import UnknownNameError
+
+        if backend not in ("python", "vm", "c"):
+            raise UnknownNameError("backend", str(backend), ["python", "vm", "c"])
+        self._fused = None if backend == "python" else buffered(self.symbolic(), backend)  # type: ignore[arg-type]
+        self.backend = backend
 
     def reset(self) -> None:
         """Clear the force integrals."""
@@ -132,6 +233,25 @@ class ParallelForcePosition:
                 ``M(q) q_ddot_d`` (joint-space inertia, armature included) are added, so that
                 the position loops do not have to build up an error to accelerate the joints.
         """
+        fused = self._fused
+        if fused is not None:
+            inp = fused.inputs
+            inp[0][:] = q
+            inp[1][:] = q_dot
+            inp[2][:] = q_d
+            inp[3][:] = 0.0 if q_dot_d is None else q_dot_d
+            inp[4][:] = 0.0 if q_ddot_d is None else q_ddot_d
+            inp[5][:] = f_measured
+            inp[6][:] = f_desired
+            inp[7][:] = normals
+            inp[8][:] = force_controlled
+            inp[9][:] = self.integral
+            inp[10][:] = self._eye if integral_projector is None else integral_projector
+            inp[11][:] = self._zero_n if tangential_desired is None else tangential_desired
+            inp[12][0] = dt
+            fused.eval()
+            self.integral[:] = fused.outputs[1]
+            return fused.outputs[0].copy()
         g = self.gains
         robot = self.robot
         d = robot.space.dim_p

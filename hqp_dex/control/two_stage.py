@@ -343,6 +343,22 @@ class TwoStageController:
 
     # ------------------------------------------------------------------ per tick
 
+    def use_backend(self, backend: str) -> None:
+        """Evaluate the second stage (eq. 16) by ``backend``: ``"python"`` (Pinocchio, the
+        reference), ``"vm"`` or ``"c"`` (one fused CasADi function, see
+        :meth:`ParallelForcePosition.use_backend`). The first stage stays in Python.
+
+        Raises:
+            UnknownNameError: an unknown backend.
+            CompileError: ``"c"`` without a working C compiler.
+        """
+        self.second.use_backend(backend)
+
+    @property
+    def backend(self) -> str:
+        """The backend of :meth:`use_backend`."""
+        return self.second.backend
+
     def tick(
         self, q: FloatArray, q_dot: FloatArray, f_measured: FloatArray, dt: float
     ) -> tuple[FloatArray, TickInfo]:

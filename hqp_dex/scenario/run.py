@@ -34,6 +34,7 @@ def run_scenario(
     figures: bool = True,
     prepare: Callable[[TwoStageController], None] | None = None,
     plant: Plant | None = None,
+    backend: str | None = None,
 ) -> RunRecord:
     """Simulate ``scenario`` with ``controller`` and (optionally) write its outputs.
 
@@ -50,14 +51,21 @@ def run_scenario(
         plant: The plant to control instead of ``scenario.build_plant(seed)`` (a study's
             plant built from the perturbed scenario while the controller keeps the nominal
             model: :mod:`hqp_dex.study`).
+        backend: How the plant's steps are evaluated: ``"c"`` (compiled, cached),
+            ``"vm"`` (CasADi's virtual machine), ``"python"`` (the Pinocchio/numpy
+            reference), or ``None`` for ``"c"`` where a C compiler is found, else ``"vm"``
+            (the summary's ``backend_notice`` says so). ``summary["backend"]`` is the one
+            that ran.
 
     Returns:
         The record; ``record.summary`` has the metrics, ``success`` and ``failures``, and
         ``partial`` (the run was interrupted by Ctrl-C: what was recorded so far).
 
     Raises:
-        UnknownNameError: an unknown controller name.
+        UnknownNameError: an unknown controller or backend name.
+        CompileError: ``backend="c"`` without a working C compiler.
     """
+    from hqp_dex.codegen.backend import resolve_backend
     from hqp_dex.sim.metrics import summarise
     from hqp_dex.sim.runner import RunSettings, run_closed_loop
 
@@ -67,9 +75,15 @@ def run_scenario(
         raise UnknownNameError("controller", name, choices)
     choice = choices[name]
     T = choice.duration if duration is None else float(duration)
+    notice = None
+    if backend != "python":
+        backend, notice = resolve_backend(backend)
     if plant is None:
         plant = scenario.build_plant(seed=seed)
+    plant.use_backend(backend)
     ctrl = choice.build()
+    if hasattr(ctrl, "use_backend"):
+        ctrl.use_backend(backend)
     if prepare is not None:
         prepare(ctrl)
     record = run_closed_loop(
@@ -82,6 +96,11 @@ def run_scenario(
         record, controller=name, scenario=scenario.name, dt=scenario.step, holding=ctrl.holding
     )
     record.summary["seed"] = int(scenario.seed if seed is None else seed)
+    record.summary["backend"] = plant.backend
+    record.summary["controller_backend"] = getattr(ctrl, "backend", "python")
+    record.summary["plant_fallback_steps"] = plant.fallback_steps
+    if notice is not None:
+        record.summary["backend_notice"] = notice
     record.summary.update(scenario.metrics(record))
     verdict = scenario.verdict(record)
     record.summary["success"] = verdict.success
