@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,6 +14,10 @@ import pytest
 from hqp_dex.surfaces import Ellipse, Ellipsoid, FourierStarCurve, Sphere, Superquadric, Surface
 
 REPO = Path(__file__).resolve().parents[1]
+
+# the compiled backend's cache stays inside the repository (git-ignored), shared by the
+# session's workers (libraries are written atomically) and kept between sessions
+os.environ["HQP_DEX_CACHE"] = str(REPO / ".pytest_tmp" / "compiled")
 
 
 def make_surfaces() -> dict[str, Surface]:

@@ -117,6 +117,36 @@ def test_mass_matrix_is_pinocchios_crba(which, exchange, rng):
     assert worst <= TOL, f"largest relative deviation from CRBA {worst:.2e}"
 
 
+@pytest.mark.parametrize("which", ["planar", "spatial", "tree"])
+def test_dynamics_are_pinocchios_rnea_and_aba(which, exchange, rng):
+    """``C(q, v) v + g`` (symbolic RNEA) against ``nonLinearEffects`` and the forward dynamics
+    (``L D L^T`` per tree: the exchange has two robots) against ABA, armature included."""
+    robot = {
+        "planar": lambda: exchange.robot,
+        "spatial": build_spatial_arm_finger,
+        "tree": lambda: _random_tree(rng),
+    }[which]()
+    if which == "tree":
+        robot.model.armature = rng.uniform(0.01, 0.1, robot.nq)
+    sym = SymbolicKinematics(robot)
+    v, tau = ca.SX.sym("v", robot.nq), ca.SX.sym("tau", robot.nq)
+    fun = ca.Function(
+        "dyn", [sym.q, v, tau], [sym.nonlinear_effects(v), sym.forward_dynamics(v, tau)]
+    )
+    data = robot.model.createData()
+    worst_nle = worst_aba = 0.0
+    for _ in range(10):
+        q = rng.uniform(-2.0, 2.0, robot.nq)
+        qd, t = rng.normal(size=robot.nq), rng.normal(scale=5.0, size=robot.nq)
+        nle, acc = (np.asarray(x).ravel() for x in fun(q, qd, t))
+        want_nle = pin.nonLinearEffects(robot.model, data, q, qd)
+        want_acc = pin.aba(robot.model, data, q, qd, t)
+        worst_nle = max(worst_nle, float(np.abs(nle - want_nle).max() / np.abs(want_nle).max()))
+        worst_aba = max(worst_aba, float(np.abs(acc - want_acc).max() / np.abs(want_acc).max()))
+    assert worst_nle <= TOL, f"nonLinearEffects: largest relative deviation {worst_nle:.2e}"
+    assert worst_aba <= TOL, f"ABA: largest relative deviation {worst_aba:.2e}"
+
+
 def test_bare_pinocchio_model_gives_spatial_rows(rng):
     robot = _random_tree(rng)
     sym = SymbolicKinematics(robot.model)

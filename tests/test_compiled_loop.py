@@ -1,0 +1,297 @@
+"""The compiled loop: the fused plant step and second stage against their Python references,
+the backends (cache, corrupt cache, compiler failure, no compiler) and the parity of runs.
+
+The Python step (Pinocchio and numpy) and :meth:`ParallelForcePosition.torques` with Pinocchio
+are the references; the fused functions must reproduce them to rounding at every step, and
+runs with the ``c`` and ``vm`` backends must agree to 1e-9 (both evaluate the same
+expressions). ``tests/test_exchange_pinned.py`` checks the default (``c``) runs against the
+trajectories pinned with the Python plant.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from hqp_dex.cli import main
+from hqp_dex.codegen.backend import compiled, find_compiler, resolve_backend
+from hqp_dex.exceptions import CompileError, ModelError, NonFiniteError, UnknownNameError
+from hqp_dex.sim.plant import Plant
+
+# the parity runs compare with the exchange's shared runs (conftest.exchange_runs)
+pytestmark = [
+    pytest.mark.xdist_group("exchange_runs"),
+    pytest.mark.skipif(find_compiler() is None, reason="no C compiler"),
+]
+
+#: Per-step agreement of the fused step with the Python step, relative to each quantity's
+#: scale (states of order 1, forces of tens of newtons through 5e4 N/m pads).
+STEP_TOL = 1e-10
+#: Agreement of whole runs between the c and vm backends (the issue's bound).
+PARITY_TOL = 1e-9
+
+
+def _compare(fused: Plant, ref: Plant) -> float:
+    """Largest relative deviation of state, anchors and contact record."""
+    cf, cr = fused.contacts(), ref.contacts()
+    worst = 0.0
+    for a, b in (
+        (fused._s, ref._s),
+        (cf.force_normal, cr.force_normal),
+        (cf.force_tangential, cr.force_tangential),
+        (cf.points, cr.points),
+        (cf.normals, cr.normals),
+        (cf.delta_l, cr.delta_l),
+    ):
+        worst = max(worst, float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b)))))
+    assert np.array_equal(cf.in_contact, cr.in_contact)
+    assert np.array_equal(cf.slipping, cr.slipping)
+    return worst
+
+
+@pytest.mark.parametrize("backend", ["vm", "c"])
+def test_fused_step_is_the_python_step(exchange, backend):
+    """From the initial grasp (tips 1 and 2 hold the object, anchored) under random torques
+    strong enough to make them slip: each step of the fused function equals the Python
+    step's, contacts, friction anchors and slip flags included."""
+    rng = np.random.default_rng(7)
+    ref = exchange.build_plant()
+    fused = exchange.build_plant()
+    fused.use_backend(backend)
+    assert fused.backend == backend
+    g = exchange.robot.gravity(ref.q)
+    slipped = touched = 0
+    worst = 0.0
+    for _ in range(120):
+        tau = g + rng.normal(scale=15.0, size=ref.nq)
+        fused._s[:] = ref._s  # the same state before each step
+        ref.step(tau, exchange.step)
+        fused.step(tau, exchange.step)
+        worst = max(worst, _compare(fused, ref))
+        slipped += int(ref.contacts().slipping.any())
+        touched += int(ref.contacts().in_contact.sum())
+    assert fused.fallback_steps == 0
+    assert slipped > 0 and touched > 0, "the steps did not exercise contact and slip"
+    assert worst <= STEP_TOL, f"largest relative deviation {worst:.2e}"
+
+
+def test_unconverged_closest_point_falls_back_to_the_python_step(exchange):
+    """A warm start far from the closest point: the fused step reports its residual and the
+    Python path (with its robust search) redoes the step, so the result is the reference's."""
+    ref = exchange.build_plant()
+    fused = exchange.build_plant()
+    fused.use_backend("vm")
+    tau = exchange.robot.gravity(ref.q)
+    for p in (ref, fused):
+        p._xi[0] += 2.5  # the warm start of tip 1 on the far side of the object
+    ref.step(tau, exchange.step)
+    fused.step(tau, exchange.step)
+    assert fused.fallback_steps == 1
+    assert _compare(fused, ref) <= STEP_TOL
+
+
+def test_bad_torques_and_a_diverging_state_are_errors(exchange):
+    plant = exchange.build_plant()
+    plant.use_backend("vm")
+    bad = np.zeros(plant.nq)
+    bad[3] = np.nan
+    before = plant._s.copy()
+    with pytest.raises(NonFiniteError, match="tau"):
+        plant.step(bad, exchange.step)
+    assert np.array_equal(plant._s, before), "a refused step changed the state"
+    with pytest.raises(ModelError, match="non-finite"):
+        plant.step(np.full(plant.nq, 1e300), exchange.step)
+    with pytest.raises(UnknownNameError, match="plant backend"):
+        plant.use_backend("fortran")
+
+
+def test_replaced_tips_take_effect_with_the_fused_step(exchange):
+    """A friction fault replaces ``plant.tips``: the fused step's parameters follow."""
+    import dataclasses
+
+    ref, fused = exchange.build_plant(), exchange.build_plant()
+    fused.use_backend("vm")
+    for p in (ref, fused):
+        p.tips = tuple(dataclasses.replace(t, friction=0.05) for t in p.tips)
+    tau = exchange.robot.gravity(ref.q) + 3.0
+    slipped = False
+    for _ in range(20):
+        ref.step(tau, exchange.step)
+        fused.step(tau, exchange.step)
+        slipped |= bool(ref.contacts().slipping.any())
+        assert _compare(fused, ref) <= STEP_TOL
+    assert slipped, "the low friction did not make a tip slip"
+    with pytest.raises(ModelError, match="frames"):
+        fused.tips = fused.tips[:1]
+
+
+def test_use_backend_keeps_the_state(exchange):
+    plant = exchange.build_plant()
+    before = plant._s.copy()
+    forces = plant.contacts().force_normal.copy()
+    plant.use_backend("vm")
+    assert np.array_equal(plant._s, before)
+    assert np.array_equal(plant.contacts().force_normal, forces)
+    plant.use_backend("python")
+    assert np.array_equal(plant._s, before) and plant.backend == "python"
+
+
+@pytest.mark.parametrize("controller", ["projection", "hqp"])
+def test_fused_second_stage_is_eq16_with_pinocchio(exchange, controller):
+    """Eq. (16) and the joint PD as one fused function against the Pinocchio evaluation, on
+    random inputs, with and without the optional terms (velocity and inertial feedforward,
+    integral projector, planned tangential forces)."""
+    rng = np.random.default_rng(3)
+    sec = exchange.controllers()[controller].build().second
+    fused = type(sec)(sec.robot, sec.tips, sec.gains)
+    fused.use_backend("c")
+    n, N = sec.robot.nq, len(sec.tips)
+    for trial in range(6):
+        args = {
+            "q": rng.uniform(-1.5, 1.5, n),
+            "q_dot": rng.normal(size=n),
+            "q_d": rng.uniform(-1.5, 1.5, n),
+            "f_measured": rng.uniform(0.0, 3.0, N),
+            "f_desired": rng.uniform(0.0, 3.0, N),
+            "normals": rng.normal(size=(N, 2)),
+            "force_controlled": rng.random(N) > 0.4,
+            "dt": 0.002,
+        }
+        if trial % 2:
+            args |= {
+                "integral_projector": rng.normal(size=(N, N)),
+                "tangential_desired": rng.normal(size=N),
+                "q_dot_d": rng.normal(size=n),
+                "q_ddot_d": rng.normal(size=n),
+            }
+        start = rng.normal(size=N)
+        sec.integral[:] = fused.integral[:] = start
+        want = sec.torques(**args)
+        got = fused.torques(**args)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+        np.testing.assert_allclose(fused.integral, sec.integral, rtol=0, atol=1e-14)
+
+
+# ---------------------------------------------------------------------- backends
+
+
+def test_default_backend_and_its_fallback(monkeypatch):
+    assert resolve_backend(None) == ("c", None)
+    assert resolve_backend("vm") == ("vm", None)
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    backend, notice = resolve_backend(None)
+    assert backend == "vm" and notice is not None and "no C compiler" in notice
+    with pytest.raises(CompileError, match="no C compiler"):
+        resolve_backend("c")
+    with pytest.raises(UnknownNameError, match="backend"):
+        resolve_backend("cuda")
+
+
+def _square() -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    return ca.Function("hqp_dex_test_square", [x], [x * x])
+
+
+def test_compiled_function_is_cached_and_a_corrupt_library_rebuilt(repo_tmp):
+    f = _square()
+    g = compiled(f, cache=repo_tmp / "a")
+    (lib,) = (repo_tmp / "a").glob("hqp_dex_test_square-*.so")
+    assert np.array_equal(np.asarray(g([1.0, 2.0, 3.0])).ravel(), [1.0, 4.0, 9.0])
+    stamp = lib.stat().st_mtime_ns
+    compiled(f, cache=repo_tmp / "a")
+    assert lib.stat().st_mtime_ns == stamp, "a cached library was rebuilt"
+    # a corrupt file under the same key (in another folder: the loaded library of this
+    # process must not be overwritten in place) is rebuilt
+    (repo_tmp / "b").mkdir()
+    corrupt = repo_tmp / "b" / lib.name
+    corrupt.write_bytes(b"not a shared library")
+    g = compiled(f, cache=repo_tmp / "b")
+    assert np.array_equal(np.asarray(g([2.0, 0.0, -1.0])).ravel(), [4.0, 0.0, 1.0])
+    assert corrupt.stat().st_size > 1000
+    # other flags are another key, next to the first
+    compiled(f, cache=repo_tmp / "a", flags=("-O1", "-fPIC", "-shared"))
+    assert len(list((repo_tmp / "a").glob("hqp_dex_test_square-*.so"))) == 2
+
+
+def test_compiler_failure_names_the_function(repo_tmp, monkeypatch):
+    broken = repo_tmp / "broken-cc"
+    broken.write_text("#!/bin/sh\necho 'fatal: this compiler is broken' >&2\nexit 1\n")
+    broken.chmod(broken.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setenv("CC", str(broken))
+    with pytest.raises(CompileError, match="hqp_dex_test_square") as info:
+        compiled(_square(), cache=repo_tmp / "cache")
+    assert "this compiler is broken" in str(info.value)
+    assert not list((repo_tmp / "cache").glob("*.so"))
+
+
+# ---------------------------------------------------------------------- parity of runs
+
+
+PARITY_CHANNELS = (
+    "q",
+    "q_dot",
+    "tau",
+    "q_d",
+    "eta_d",
+    "object_pose",
+    "force_normal",
+    "force_true",
+    "force_desired",
+    "in_contact",
+    "in_grasp",
+    "slipping",
+    "qdot_command",
+)
+
+
+@pytest.mark.parametrize("controller", ["projection", "hqp"])
+def test_c_and_vm_runs_agree(exchange, exchange_runs, controller):
+    """The first 1.2 s (approach, first touches, the tips joining) with the vm backend equal
+    the shared c-backend runs' to 1e-9 of each channel's scale."""
+    from hqp_dex.scenario import run_scenario
+
+    full = exchange_runs[controller]
+    assert full.summary["backend"] == "c" and full.summary["controller_backend"] == "c"
+    vm = run_scenario(exchange, controller=controller, duration=1.2, progress=False, backend="vm")
+    assert vm.summary["backend"] == "vm"
+    n = vm["t"].size
+    for ch in PARITY_CHANNELS:
+        a, b = vm[ch].astype(float), full[ch][:n].astype(float)
+        err = float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b))))
+        assert err <= PARITY_TOL, f"{controller} {ch}: {err:.2e}"
+
+
+def test_run_without_a_compiler_falls_back_to_vm(exchange_runs, repo_tmp, monkeypatch, capsys):
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    out = repo_tmp / "run"
+    argv = ["run", "exchange", "--out", str(out), "--duration", "0.3", "--no-progress"]
+    main([*argv, "--no-figures"])
+    captured = capsys.readouterr()
+    assert "no C compiler found" in captured.err and "'vm' backend" in captured.err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["backend"] == "vm" and summary["controller_backend"] == "vm"
+    run = np.load(out / "run.npz")
+    ref = exchange_runs["projection"]
+    n = run["t"].size
+    for ch in ("q", "object_pose", "force_true", "tau"):
+        scale = max(1.0, float(np.max(np.abs(ref[ch][:n]))))
+        assert float(np.max(np.abs(run[ch] - ref[ch][:n]))) <= PARITY_TOL * scale, ch
+    assert main([*argv, "--backend", "c"]) == 2  # asked for explicitly: an error
+    assert "--backend" in capsys.readouterr().err
+
+
+def test_unknown_backend_is_an_argument_error(capsys):
+    assert main(["run", "exchange", "--backend", "gpu", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--backend" in err and "'gpu'" in err and "vm" in err
+
+
+def test_the_cache_of_the_test_session_is_inside_the_repository():
+    cache = Path(os.environ["HQP_DEX_CACHE"])
+    assert Path(__file__).resolve().parents[1] in cache.resolve().parents
