@@ -463,8 +463,8 @@ def _codegen(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
         )
     out = _out(args.out, Path("runs") / f"codegen-{sc.name}")
     stage[0] = "during the Python run (nothing written)"
-    state, tasks = record_tick(sc, controller, time)
-    functions = library_functions(sc, prefix, tasks)
+    state, parts = record_tick(sc, controller, time)
+    functions = library_functions(sc, prefix, **parts)
     inputs = tick_inputs(sc, functions, state)
     stage[0] = f"while writing {out}"
     source = args.scenario_file or f"the shipped {sc.name} parameters"

@@ -87,8 +87,8 @@ def main() -> None:
 
     sc = load_scenario("exchange")
     data = read_check_data(out / "check_data.txt")
-    _, tasks = record_tick(sc, None, sc.step)  # the task functions come from a controller
-    fns = {lf.name: lf.function for lf in library_functions(sc, prefix, tasks)}
+    _, parts = record_tick(sc, None, sc.step)  # the task functions come from a controller
+    fns = {lf.name: lf.function for lf in library_functions(sc, prefix, **parts)}
     c_runs: dict[str, list[float]] = {n: [] for n in fns}
     vm_runs: dict[str, list[float]] = {n: [] for n in fns}
     call_runs: dict[str, list[float]] = {n: [] for n in fns}

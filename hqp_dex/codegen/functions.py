@@ -12,7 +12,11 @@ input and output, the equations it implements):
 - ``<prefix>_project(xi0, p)``: the plant's warm-started closest point on the object
   surface (:meth:`~hqp_dex.surfaces.Surface.projector`);
 - every symbolic task of the scenario's controllers (``<prefix>_eps_force``,
-  ``<prefix>_eps_moment``: the residuals of eqs. 25-28 and their gradients).
+  ``<prefix>_eps_moment``: the residuals of eqs. 25-28 and their gradients);
+- ``<prefix>_second_stage(...)``: the second stage, eq. (16) for every finger and the joint PD
+  (:meth:`~hqp_dex.control.ParallelForcePosition.symbolic`), given a controller;
+- ``<prefix>_plant_step(s, tau, dt, params)``: one RK4 step of the plant with its contacts
+  and the record after it (:func:`hqp_dex.sim.fused.plant_step_function`).
 
 :func:`record_tick` runs the scenario in Python up to a time and keeps the state of that tick
 (references, plant state); :func:`tick_inputs` turns it into the inputs of every function,
@@ -92,7 +96,14 @@ def require_grasp_scene(scene: Any) -> None:
         )
 
 
-def library_functions(scene: Any, prefix: str, tasks: Sequence[Any] = ()) -> list[LibraryFunction]:
+def library_functions(
+    scene: Any,
+    prefix: str,
+    tasks: Sequence[Any] = (),
+    *,
+    second_stage: Any = None,
+    plant: Any = None,
+) -> list[LibraryFunction]:
     """The functions the C library of a grasp scenario exports.
 
     Args:
@@ -100,6 +111,10 @@ def library_functions(scene: Any, prefix: str, tasks: Sequence[Any] = ()) -> lis
             ``system``, ``surface``).
         prefix: The C prefix of every symbol (a valid identifier).
         tasks: The controllers' tasks; those with a symbolic ``function`` are exported.
+        second_stage: The controller's :class:`~hqp_dex.control.ParallelForcePosition`
+            (its gains are constants of the generated code), or ``None``.
+        plant: The scenario's :class:`~hqp_dex.sim.Plant` (its robot and surface are
+            constants, the physical parameters an input), or ``None``.
 
     Raises:
         ScenarioError: a scenario that is not a grasp scenario.
@@ -189,6 +204,74 @@ def library_functions(scene: Any, prefix: str, tasks: Sequence[Any] = ()) -> lis
                 notes={fn.name_in(0): "the chart coordinates of the fingers, stacked"},
             )
         )
+    if second_stage is not None:
+        out.append(
+            LibraryFunction(
+                second_stage.symbolic(name=f"{prefix}_second_stage"),
+                "The second stage: eq. (16) for every finger (position error relative to the "
+                "palm, desired force along the inward normal, proportional and integral force "
+                "error) and the joint PD of the other joints, with gravity compensation, the "
+                "optional velocity and inertial feedforward M(q) q_ddot_d, and the force "
+                "integrals after the tick.",
+                units={
+                    "q": "rad",
+                    "q_dot": "rad/s",
+                    "q_d": "rad",
+                    "q_dot_d": "rad/s",
+                    "q_ddot_d": "rad/s^2",
+                    "f_measured": "N",
+                    "f_desired": "N",
+                    "normals": "-",
+                    "force_controlled": "- (0/1)",
+                    "integral": "N s",
+                    "integral_projector": "-",
+                    "tangential_desired": "N",
+                    "dt": "s",
+                    "tau": "N m",
+                    "integral_next": "N s",
+                },
+                notes={"normals": "row i: the outward contact normal of finger i"},
+            )
+        )
+    if plant is not None:
+        from hqp_dex.sim.fused import plant_step_function
+
+        nq, n_tips = plant.nq, plant.N
+        nx = 2 * nq + 6
+        out.append(
+            LibraryFunction(
+                plant_step_function(plant, name=f"{prefix}_plant_step"),
+                "One step of the plant (section 5.2): RK4 with the torques held, soft-pad "
+                "contacts at the closest points (four warm-started Newton steps), stick-slip "
+                "friction, the robot's forward dynamics M(q)^-1 (tau + J^T F - C v - g) and "
+                "the object's Newton-Euler equations; then the contact record at the new "
+                "state and the friction anchors' update.",
+                units={
+                    "s": "m, rad, m/s, rad/s (see the layout)",
+                    "tau": "N m",
+                    "dt": "s",
+                    "params": "kg, kg m^2, m/s^2, then per tip m, N/m, N s/m, -, N/m, N s/m",
+                    "s_next": "as s",
+                    "status": "m",
+                    "delta_l": "m",
+                    "points": "m",
+                    "normals": "-",
+                    "in_contact": "- (0/1)",
+                    "force_normal": "N",
+                    "force_tangential": "N",
+                    "slipping": "- (0/1)",
+                },
+                notes={
+                    "s": f"x = (q, p_o, phi_o, q_dot, v_o, w_o) in 0..{nx - 1}, the warm starts "
+                    f"xi in {nx}..{nx + n_tips - 1}, the anchors (row-major ({n_tips}, 2)) in "
+                    f"{nx + n_tips}..{nx + 3 * n_tips - 1}, their 0/1 flags after them",
+                    "params": "(m, I, g_x, g_y), then (l, k, d, mu, k_t, d_t) per tip",
+                    "status": "the largest closest-point residual; above 1e-10 m redo the "
+                    "step with a robust search (NaN: the torques or the state not finite)",
+                },
+                role="plant",
+            )
+        )
     return out
 
 
@@ -205,6 +288,8 @@ class TickState:
         delta_l: The pad compressions of the references, ``(N,)`` [m].
         q: The plant's joints, ``(nq,)`` [rad].
         object_pose: The plant's object pose ``(p_o, angle(s))``, ``(dim_p + dim_w,)``.
+        second_stage: The second stage's inputs at the tick, by name (``None``: not kept).
+        plant_step: The plant step's inputs at the tick, by name (``None``: not kept).
     """
 
     scenario: str
@@ -215,13 +300,19 @@ class TickState:
     delta_l: FloatArray
     q: FloatArray
     object_pose: FloatArray
+    second_stage: dict[str, FloatArray] | None = None
+    plant_step: dict[str, FloatArray] | None = None
 
 
-def record_tick(scene: Any, controller: str | None, time: float) -> tuple[TickState, list[Any]]:
+def record_tick(
+    scene: Any, controller: str | None, time: float
+) -> tuple[TickState, dict[str, Any]]:
     """Run ``scene`` in Python up to ``time`` [s] and keep its last tick's state.
 
     Returns:
-        The state and the controller's tasks (for :func:`library_functions`).
+        The state, and the parts :func:`library_functions` generates code from as its
+        keyword arguments: the controller's ``tasks``, its ``second_stage`` and the
+        ``plant``.
 
     Raises:
         InvalidArgumentError: a time shorter than one step.
@@ -246,6 +337,32 @@ def record_tick(scene: Any, controller: str | None, time: float) -> tuple[TickSt
     )
     ctrl = held[0]
     st = ctrl.clik.state
+    second = ctrl.second
+    n_tips = len(second.tips)
+    cs = plant.contacts()
+    second_in = {
+        "q": plant.q.copy(),
+        "q_dot": plant.v.copy(),
+        "q_d": np.array(st.q, dtype=np.float64),
+        "q_dot_d": np.array(record["qdot_command"][-1], dtype=np.float64),
+        "q_ddot_d": np.zeros(plant.nq),
+        "f_measured": np.array(record["force_normal"][-1], dtype=np.float64),
+        "f_desired": np.array(record["force_desired"][-1], dtype=np.float64),
+        "normals": np.array(cs.normals, dtype=np.float64),
+        "force_controlled": np.array(record["in_grasp"][-1], dtype=np.float64),
+        "integral": np.array(second.integral, dtype=np.float64),
+        "integral_projector": np.eye(n_tips),
+        "tangential_desired": np.zeros(n_tips),
+        "dt": np.array([scene.step]),
+    }
+    from hqp_dex.sim.fused import step_parameters
+
+    plant_in = {
+        "s": plant._s.copy(),
+        "tau": np.array(record["tau"][-1], dtype=np.float64),
+        "dt": np.array([scene.step]),
+        "params": step_parameters(plant),
+    }
     tasks = list(getattr(ctrl.resolver, "tasks", ()))
     state = TickState(
         scenario=scene.name,
@@ -256,8 +373,10 @@ def record_tick(scene: Any, controller: str | None, time: float) -> tuple[TickSt
         delta_l=np.array(st.delta_l, dtype=np.float64),
         q=np.array(plant.q, dtype=np.float64),
         object_pose=np.array(plant.object_pose, dtype=np.float64),
+        second_stage=second_in,
+        plant_step=plant_in,
     )
-    return state, tasks
+    return state, {"tasks": tasks, "second_stage": second, "plant": plant}
 
 
 def tick_inputs(
@@ -289,6 +408,10 @@ def tick_inputs(
             "xi0": state.eta[0, : sp.dim_xi],
             "p": p_local,
         }
+        if lf.name.endswith("_second_stage") and state.second_stage is not None:
+            by_name = dict(state.second_stage)
+        elif lf.name.endswith("_plant_step") and state.plant_step is not None:
+            by_name = dict(state.plant_step)
         if "zeta" in names:  # the chart coordinates of the task's fingers (the first ones)
             k = int(f.size_in(names.index("zeta"))[0]) // sp.dim_xi
             by_name["zeta"] = state.eta[:k, : sp.dim_xi].ravel()
