@@ -29,8 +29,16 @@ trajectory check: the largest ``|q_final - q_final'|`` between the trees (and be
 of one tree), which is 0 for a pure refactor (every channel but the timings is reproducible
 exactly for one scenario and seed), plus whether the whole ``q`` histories are bit-identical.
 
+With ``--backends c vm python`` the same runs compare the loop's backends of the current
+checkout instead (``run_exchange(backend=...)``: the plant step and the second stage compiled,
+through CasADi's VM, or in Pinocchio/numpy); the ratios are against the first backend named.
+``--command-repeats K`` also times the whole ``hqp-dex run exchange`` command, figures
+included, K times per backend and controller (fresh processes, alternating order), and
+``--compile-time`` the generation and compilation of the loop's functions into an empty cache.
+
 Usage::
 
+    python studies/bench_tick.py --backends python vm c --command-repeats 3 --compile-time
     python studies/bench_tick.py                                  # the current tree alone
     python studies/bench_tick.py --baseline /tmp/baseline --repeats 3
     python studies/bench_tick.py --baseline ../old --controllers hqp --duration 2 --out tick.csv
@@ -80,9 +88,11 @@ except ModuleNotFoundError as exc:
         raise
     from problems.exchange import run_exchange
     api = "problems.exchange"
+kw = {"backend": spec["backend"]} if spec.get("backend") else {}
 t0 = time.perf_counter()
 rec = run_exchange(
-    controller=spec["controller"], duration=spec["duration"], progress=False, figures=False
+    controller=spec["controller"], duration=spec["duration"], progress=False, figures=False,
+    **kw,
 )
 wall = time.perf_counter() - t0
 out = {
@@ -97,6 +107,8 @@ out = {
         and getattr(m, "__file__", None)
     },
     "ticks": int(rec["tick_time"].size),
+    "backend": rec.summary.get("backend", "python"),
+    "loop_s": float(rec.summary["wall_time_s"]),
     "partial": bool(rec.summary.get("partial", False)),
     "wall_s": wall,
     "q_final": [float(x) for x in rec["q"][-1]],
@@ -123,6 +135,7 @@ class Job:
     controller: str
     repeat: int  # -1 for a warm-up run
     duration: float | None
+    backend: str | None = None  # None: the checkout's default
 
 
 @dataclass
@@ -156,6 +169,7 @@ def schedule(
     repeats: int,
     warmup: int,
     duration: float | None,
+    backends: dict[str, str | None] | None = None,
 ) -> list[Job]:
     """The run order: warm-ups first, then for each repeat and controller a pair of runs whose
     order (current, baseline) or (baseline, current) flips from one pair to the next and from one
@@ -171,15 +185,22 @@ def schedule(
         for j, c in enumerate(controllers):
             pair = names if (r + j) % 2 == 0 else names[::-1]
             plan += [(tree, c, r) for tree in pair]
+    backends = backends or {}
     return [
-        Job(i, tree, trees[tree], c, r, duration) for i, (tree, c, r) in enumerate(plan, start=1)
+        Job(i, tree, trees[tree], c, r, duration, backends.get(tree))
+        for i, (tree, c, r) in enumerate(plan, start=1)
     ]
 
 
 def run_job(job: Job, timeout: float) -> Run:
     """Run one job in a fresh interpreter and check where it imported the project from."""
     spec = json.dumps(
-        {"checkout": str(job.checkout), "controller": job.controller, "duration": job.duration}
+        {
+            "checkout": str(job.checkout),
+            "controller": job.controller,
+            "duration": job.duration,
+            "backend": job.backend,
+        }
     )
     try:
         proc = subprocess.run(
@@ -307,9 +328,10 @@ def runs_table(runs: list[Run]) -> str:
 
 
 def summarise(
-    runs: list[Run], trees: Sequence[str], controllers: Sequence[str]
+    runs: list[Run], trees: Sequence[str], controllers: Sequence[str], reference: str = BASELINE
 ) -> list[dict[str, Any]]:
-    """Per (controller, tree): medians over the measured runs and the ratios current / baseline."""
+    """Per (controller, tree): medians over the measured runs and the ratios tree /
+    ``reference`` (the baseline checkout, or one backend)."""
     out: list[dict[str, Any]] = []
     for c in controllers:
         group = {t: [r for r in runs if r.job.controller == c and r.job.tree == t] for t in trees}
@@ -332,6 +354,7 @@ def summarise(
                 "tick_run_max_us": max(r.median("tick_time") for r in g),
                 "first_stage_median_us": med[t]["first_stage_time"],
                 "plant_median_us": med[t]["plant_time"],
+                "loop_median_s": statistics.median(float(r.data.get("loop_s", "nan")) for r in g),
                 "tick_ratio": None,
                 "first_stage_ratio": None,
                 "plant_ratio": None,
@@ -339,19 +362,19 @@ def summarise(
                 "max_dq_other_tree": None,
                 "max_dq_same_tree": max(r.dq_same or 0.0 for r in g),
             }
-            if t == CURRENT and BASELINE in group:
-                base = med[BASELINE]
+            if t != reference and reference in group:
+                base = med[reference]
                 row["tick_ratio"] = med[t]["tick_time"] / base["tick_time"]
                 row["first_stage_ratio"] = med[t]["first_stage_time"] / base["first_stage_time"]
                 row["plant_ratio"] = med[t]["plant_time"] / base["plant_time"]
                 paired = [
                     r.median("tick_time") / b.median("tick_time")
                     for r in g
-                    for b in group[BASELINE]
+                    for b in group[reference]
                     if b.job.repeat == r.job.repeat
                 ]
                 row["paired_tick_ratios"] = " ".join(f"{p:.3f}" for p in paired)
-            if BASELINE in group:
+            if len(group) > 1:
                 row["max_dq_other_tree"] = max(
                     (r.dq_other for r in g if r.dq_other is not None), default=None
                 )
@@ -374,6 +397,7 @@ def summary_table(summary: list[dict[str, Any]]) -> str:
         "first stage ratio",
         "plant ratio",
         "paired tick ratios",
+        "loop [s]",
     ]
     rows = [
         [
@@ -390,6 +414,7 @@ def summary_table(summary: list[dict[str, Any]]) -> str:
             fmt(s["first_stage_ratio"], 3),
             fmt(s["plant_ratio"], 3),
             s["paired_tick_ratios"] or "-",
+            fmt(s["loop_median_s"], 2),
         ]
         for s in summary
     ]
@@ -497,6 +522,69 @@ def run_rows(runs: list[Run]) -> list[dict[str, Any]]:
     return rows
 
 
+COMPILE_SNIPPET = """
+import json, os, sys, tempfile, time
+spec = json.loads(sys.argv[1])
+sys.path.insert(0, spec["checkout"])
+with tempfile.TemporaryDirectory() as cache:
+    os.environ["HQP_DEX_CACHE"] = cache
+    from pathlib import Path
+    from hqp_dex.codegen.backend import compiled
+    from hqp_dex.problems.exchange import load_exchange
+    from hqp_dex.sim.fused import plant_step_function
+    sc = load_exchange()
+    plant = sc.build_plant()
+    funcs = {"plant_step": plant_step_function(plant)}
+    for c in spec["controllers"]:
+        f = sc.controllers()[c].build().second.symbolic()
+        funcs[f"second_stage ({c})"] = f
+    out = {}
+    for name, f in funcs.items():
+        t0 = time.perf_counter()
+        compiled(f, cache=Path(cache))
+        out[name] = time.perf_counter() - t0
+    print(MARKER_PLACEHOLDER + json.dumps(out), flush=True)
+""".replace("MARKER_PLACEHOLDER", repr(MARKER))
+
+
+def compile_times(checkout: Path, controllers: Sequence[str], timeout: float) -> dict[str, float]:
+    """Wall time [s] of generating and compiling each function of the compiled loop into a
+    fresh, empty cache (a second function with the same source is a cache hit: ~0 s)."""
+    spec = json.dumps({"checkout": str(checkout), "controllers": list(controllers)})
+    proc = subprocess.run(
+        [sys.executable, "-c", COMPILE_SNIPPET, spec],
+        cwd=checkout,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+    payload = [ln for ln in proc.stdout.splitlines() if ln.startswith(MARKER)]
+    if proc.returncode != 0 or len(payload) != 1:
+        raise BenchError(f"compile timing failed:\n{proc.stdout}\n{proc.stderr}")
+    return dict(json.loads(payload[0][len(MARKER) :]))
+
+
+def command_time(checkout: Path, controller: str, backend: str | None, timeout: float) -> float:
+    """Wall time [s] of the whole ``hqp-dex run exchange`` command (imports, build, loop,
+    outputs and figures), in a fresh process."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, "-c", "from hqp_dex.cli import main; raise SystemExit(main())"]
+        cmd += ["run", "exchange", "--controller", controller, "--no-progress", "--out", out]
+        if backend is not None:
+            cmd += ["--backend", backend]
+        t0 = time.perf_counter()
+        proc = subprocess.run(
+            cmd, cwd=checkout, capture_output=True, text=True, timeout=timeout, check=False
+        )
+        wall = time.perf_counter() - t0
+    if proc.returncode not in (0, 1):  # 1: a failed verdict, still a complete run
+        raise BenchError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
+    return wall
+
+
 def positive(text: str) -> float:
     value = float(text)
     if not value > 0:
@@ -548,6 +636,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--duration", type=positive, help="simulated time [s] (default: the scenario's)"
     )
+    parser.add_argument(
+        "--backends",
+        nargs="+",
+        choices=("python", "vm", "c"),
+        help="compare these backends of the current checkout (instead of --baseline); the "
+        "ratios are against the first",
+    )
+    parser.add_argument(
+        "--command-repeats",
+        type=count,
+        default=0,
+        help="also time the whole 'hqp-dex run exchange' command (figures included) this many "
+        "times per backend and controller",
+    )
+    parser.add_argument(
+        "--compile-time",
+        action="store_true",
+        help="also time generating and compiling the loop's functions into an empty cache",
+    )
     parser.add_argument("--timeout", type=positive, default=900.0, help="per run [s]")
     parser.add_argument("--out", type=Path, help="CSV of the summary table")
     parser.add_argument("--runs-out", type=Path, help="CSV of every run")
@@ -557,12 +664,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     if len(set(args.controllers)) != len(args.controllers):
         parser.error("--controllers: a controller is named twice")
     trees: dict[str, Path] = {CURRENT: args.current}
+    backends: dict[str, str | None] = {}
+    reference = BASELINE
+    if args.backends:
+        if args.baseline is not None:
+            parser.error("--backends compares backends of one checkout: no --baseline")
+        if len(set(args.backends)) != len(args.backends):
+            parser.error("--backends: a backend is named twice")
+        trees = dict.fromkeys(args.backends, args.current)
+        backends = {b: b for b in args.backends}
+        reference = args.backends[0]
     if args.baseline is not None:
         if args.baseline == args.current:
             parser.error("--baseline is the current checkout")
         trees[BASELINE] = args.baseline
 
-    jobs = schedule(trees, args.controllers, args.repeats, args.warmup, args.duration)
+    compile_s: dict[str, float] = {}
+    if args.compile_time:
+        compile_s = compile_times(args.current, args.controllers, args.timeout)
+    jobs = schedule(trees, args.controllers, args.repeats, args.warmup, args.duration, backends)
     load_before = load_average()
     started = time.strftime("%Y-%m-%d %H:%M:%S")
     runs: list[Run] = []
@@ -580,6 +700,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             runs.append(run)
             bar.update(1)
     compare_trajectories(runs)
+    commands: list[tuple[str, str, float]] = []
+    for rep_ in range(args.command_repeats):
+        for c in args.controllers:
+            names = list(trees) if rep_ % 2 == 0 else list(trees)[::-1]
+            for name in names:
+                wall = command_time(trees[name], c, backends.get(name), args.timeout)
+                commands.append((name, c, wall))
 
     print("## Controller tick of the exchange\n")
     print(f"- started {started}; load average before {load_before}, after {load_average()}")
@@ -594,9 +721,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     print("### Runs (in the order run)\n")
     print(runs_table(runs) + "\n")
-    summary = summarise(runs, list(trees), args.controllers)
-    print("### Median over repeats of the per-run medians (ratio: current / baseline)\n")
+    summary = summarise(runs, list(trees), args.controllers, reference)
+    print(f"### Median over repeats of the per-run medians (ratio: against {reference})\n")
     print(summary_table(summary) + "\n")
+    if commands:
+        print("### The whole 'hqp-dex run exchange' command (figures included), median [s]\n")
+        rows = []
+        for c in args.controllers:
+            for name in trees:
+                w = [x for n_, c_, x in commands if n_ == name and c_ == c]
+                rows.append([c, name, str(len(w)), fmt(statistics.median(w), 2)])
+        print(markdown(["controller", "tree", "runs", "command [s]"], rows) + "\n")
+    if compile_s:
+        print("### Generating and compiling the loop's functions into an empty cache [s]\n")
+        rows = [[name, fmt(t, 2)] for name, t in compile_s.items()]
+        print(markdown(["function", "wall [s]"], rows) + "\n")
     print("### Same trajectory\n")
     print(*trajectory_lines(runs, args.controllers, len(trees) > 1), sep="\n")
     noted = [r for r in runs if r.notes]

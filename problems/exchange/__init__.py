@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
-from hqp_dex.problems.exchange import figures as _figures
 from hqp_dex.problems.exchange import summary as _summary
 from hqp_dex.problems.exchange.build import (
     ExchangeSystem,
@@ -38,7 +37,6 @@ from hqp_dex.problems.exchange.describe import describe as _describe
 from hqp_dex.problems.exchange.schema import EXCHANGE_FILE, SCHEMA
 from hqp_dex.scenario import ControllerChoice, ScenarioData, Table, Verdict, run_scenario
 from hqp_dex.scenario.grasp import GraspScenario
-from hqp_dex.sim.figures import save_figures
 from hqp_dex.sim.record import RunRecord
 
 __all__ = [
@@ -118,6 +116,9 @@ class ExchangeScenario(ExchangeSystem, GraspScenario):
 
     def figures(self, record: RunRecord, directory: Path) -> list[Path]:
         w_bar = manipulability_thresholds(self.data, len(self.fingers))
+        from hqp_dex.problems.exchange import figures as _figures  # matplotlib: only here
+        from hqp_dex.sim.figures import save_figures
+
         extra = [("manipulability.png", _figures.plot_manipulability(record, w_bar))]
         if "task_names" in record:
             extra.append(("residuals.png", _figures.plot_residuals(record)))
@@ -151,8 +152,10 @@ def run_exchange(
     seed: int | None = None,
     progress: bool = True,
     figures: bool = True,
+    backend: str | None = None,
 ) -> RunRecord:
-    """Simulate the exchange in closed loop (:func:`hqp_dex.scenario.run_scenario`)."""
+    """Simulate the exchange in closed loop (:func:`hqp_dex.scenario.run_scenario`; ``backend``
+    as there: ``c``, ``vm``, ``python`` or the default)."""
     return run_scenario(
         load_exchange() if sc is None else sc,
         controller=controller,
@@ -161,4 +164,5 @@ def run_exchange(
         seed=seed,
         progress=progress,
         figures=figures,
+        backend=backend,
     )

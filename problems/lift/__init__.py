@@ -23,7 +23,6 @@ from hqp_dex.problems.lift.controllers import build_controller
 from hqp_dex.problems.lift.schema import LIFT_FILE, SCHEMA
 from hqp_dex.scenario import ControllerChoice, ScenarioData, Table, Verdict
 from hqp_dex.scenario.grasp import GraspScenario
-from hqp_dex.sim.figures import save_figures
 from hqp_dex.sim.record import RunRecord
 
 __all__ = ["LIFT_FILE", "SCHEMA", "LiftScenario", "LiftSystem"]
@@ -67,6 +66,8 @@ class LiftScenario(LiftSystem, GraspScenario):
         return _summary.verdict(self, record)
 
     def figures(self, record: RunRecord, directory: Path) -> list[Path]:
+        from hqp_dex.sim.figures import save_figures  # matplotlib: only here
+
         extra = [("lift.png", _summary.plot_lift(self, record))]
         return save_figures(record, self.robot, self.surface, directory, extra)
 
