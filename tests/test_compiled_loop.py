@@ -295,3 +295,25 @@ def test_unknown_backend_is_an_argument_error(capsys):
 def test_the_cache_of_the_test_session_is_inside_the_repository():
     cache = Path(os.environ["HQP_DEX_CACHE"])
     assert Path(__file__).resolve().parents[1] in cache.resolve().parents
+
+
+def test_fused_closure_is_the_per_finger_evaluation(exchange, rng):
+    """``GraspSystem.evaluate`` with the fused closure function equals the per-finger
+    evaluation (a grasp of all four fingers at perturbed references)."""
+    from hqp_dex.contact.grasp_system import GraspState, GraspSystem
+
+    system = exchange.system
+    fused = GraspSystem(system.robot, system.fingers)
+    fused.use_backend("vm")
+    for _ in range(5):
+        q = exchange.initial.q + rng.normal(scale=0.05, size=system.nq)
+        eta = exchange.initial.eta + rng.normal(scale=0.05, size=exchange.initial.eta.shape)
+        state = GraspState(q, eta, exchange.initial.delta_l.copy())
+        want = system.evaluate(state).copy()
+        got = fused.evaluate(state)
+        for name in want.__dataclass_fields__:
+            np.testing.assert_allclose(
+                getattr(got, name), getattr(want, name), rtol=0, atol=1e-12, err_msg=name
+            )
+    with pytest.raises(UnknownNameError, match="backend"):
+        fused.use_backend("gpu")

@@ -23,9 +23,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
 from hqp_dex.contact.extended_finger import ExtendedFinger
-from hqp_dex.exceptions import ConvergenceError, ModelError
+from hqp_dex.exceptions import ConvergenceError, ModelError, UnknownNameError
 from hqp_dex.robots.robot import RobotModel
-from hqp_dex.symbolic import dense_function
+from hqp_dex.symbolic import BufferedFunction, dense_function
 
 FloatArray = NDArray[np.float64]
 
@@ -132,6 +132,25 @@ class GraspSystem:
             normals=np.zeros((N, d)),
         )
 
+        self.backend = "python"
+        self._fused: BufferedFunction | None = None
+
+    def use_backend(self, backend: str) -> None:
+        """Evaluate :meth:`evaluate` by ``backend``: ``"python"`` (Pinocchio and each
+        finger's function, scattered into the matrices) or, for ``"vm"`` and ``"c"``, the
+        fused :meth:`closure_function` through CasADi's VM (one call per tick). A controller
+        builds one system per set of fingers in the grasp, when the set first occurs during
+        a run: compiling each would stall that tick for seconds, and C would save about
+        15 us per tick over the VM (``studies/bench_codegen.py``).
+
+        Raises:
+            UnknownNameError: an unknown backend.
+        """
+        if backend not in ("python", "vm", "c"):
+            raise UnknownNameError("backend", str(backend), ["python", "vm", "c"])
+        self._fused = None if backend == "python" else BufferedFunction(self.closure_function())
+        self.backend = backend
+
     # ------------------------------------------------------------------ state helpers
 
     def passive(self, state: GraspState) -> FloatArray:
@@ -160,8 +179,26 @@ class GraspSystem:
         The returned object's arrays are buffers owned by the system, overwritten by the next
         call (use :meth:`GraspKinematics.copy` to keep them).
         """
-        self.robot.update(state.q)
+        self.robot.update(state.q)  # the tick's other terms read the robot's kinematics
         k = self._kin
+        fused = self._fused
+        if fused is not None:
+            inp, o = fused.inputs, fused.outputs
+            inp[0][:] = state.q
+            inp[1][:] = state.eta
+            inp[2][:] = state.delta_l
+            fused.eval()
+            k.J[:] = o[0]
+            k.J_eta[:] = o[1]
+            k.J_delta_l[:] = o[2]
+            k.G[:] = o[3]
+            k.W[:] = o[4]
+            k.J_tilde[:] = o[5]
+            k.p_o[:] = o[6]
+            k.R_o.reshape(o[7].shape)[:] = o[7]
+            k.contact_points[:] = o[8]
+            k.normals[:] = o[9]
+            return k
         t = self.dim_twist
         for i, f in enumerate(self.fingers):
             rows = slice(i * t, (i + 1) * t)

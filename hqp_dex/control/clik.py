@@ -124,6 +124,7 @@ class ClosedLoopIK:
         )
         self.active: tuple[int, ...] = ()
         self._systems: dict[tuple[tuple[int, int], ...], GraspSystem] = {}
+        self.backend = "python"
         self._robot_only = np.zeros((0, robot.nq))
         self.e_o = np.full((N, t), np.nan)
 
@@ -139,8 +140,17 @@ class ClosedLoopIK:
         sys_ = self._systems.get(key)
         if sys_ is None:
             sys_ = GraspSystem(self.robot, [self.fingers[i] for i in active])
+            if self.backend != "python":
+                sys_.use_backend(self.backend)
             self._systems[key] = sys_
         return sys_
+
+    def use_backend(self, backend: str) -> None:
+        """Evaluate the grasp systems' eq. (14) matrices by ``backend``
+        (:meth:`GraspSystem.use_backend`), those built so far and those to come."""
+        for sys_ in self._systems.values():
+            sys_.use_backend(backend)
+        self.backend = backend
 
     def set_finger(self, i: int, finger: ExtendedFinger) -> None:
         """Replace finger ``i`` (e.g. the same finger with another contact type). Its full

@@ -344,15 +344,18 @@ class TwoStageController:
     # ------------------------------------------------------------------ per tick
 
     def use_backend(self, backend: str) -> None:
-        """Evaluate the second stage (eq. 16) by ``backend``: ``"python"`` (Pinocchio, the
-        reference), ``"vm"`` or ``"c"`` (one fused CasADi function, see
-        :meth:`ParallelForcePosition.use_backend`). The first stage stays in Python.
+        """Evaluate the fused parts of the tick by ``backend``: ``"python"`` (Pinocchio, the
+        reference), ``"vm"`` or ``"c"``: the second stage (eq. 16) as one function
+        (:meth:`ParallelForcePosition.use_backend`) and the closure matrices of eq. (14) as one
+        function per grasp system (:meth:`GraspSystem.use_backend`, through the VM). The rest
+        of the first stage (tasks, supervisor, resolution) stays in Python.
 
         Raises:
             UnknownNameError: an unknown backend.
             CompileError: ``"c"`` without a working C compiler.
         """
         self.second.use_backend(backend)
+        self.clik.use_backend(backend)
 
     @property
     def backend(self) -> str:
