@@ -50,12 +50,13 @@ def run_scenario(
             attach a :class:`hqp_dex.bench.HierarchyRecorder`).
         plant: The plant to control instead of ``scenario.build_plant(seed)`` (a study's
             plant built from the perturbed scenario while the controller keeps the nominal
-            model: :mod:`hqp_dex.study`).
-        backend: How the plant's steps are evaluated: ``"c"`` (compiled, cached),
-            ``"vm"`` (CasADi's virtual machine), ``"python"`` (the Pinocchio/numpy
-            reference), or ``None`` for ``"c"`` where a C compiler is found, else ``"vm"``
-            (the summary's ``backend_notice`` says so). ``summary["backend"]`` is the one
-            that ran.
+            model: :mod:`hqp_dex.study`), with the backend its caller chose
+            (:meth:`~hqp_dex.sim.Plant.use_backend`; ``backend`` is then the controller's).
+        backend: How the plant's steps and the second stage are evaluated: ``"c"``
+            (compiled, cached), ``"vm"`` (CasADi's virtual machine), ``"python"`` (the
+            Pinocchio/numpy reference), or ``None`` for ``"c"`` where a C compiler is found,
+            else ``"vm"`` (the summary's ``backend_notice`` says so). ``summary["backend"]``
+            (the plant's) and ``summary["controller_backend"]`` are the ones that ran.
 
     Returns:
         The record; ``record.summary`` has the metrics, ``success`` and ``failures``, and
@@ -80,7 +81,7 @@ def run_scenario(
         backend, notice = resolve_backend(backend)
     if plant is None:
         plant = scenario.build_plant(seed=seed)
-    plant.use_backend(backend)
+        plant.use_backend(backend)
     ctrl = choice.build()
     if hasattr(ctrl, "use_backend"):
         ctrl.use_backend(backend)

@@ -28,6 +28,9 @@ from hqp_dex.study.perturbation import PerturbationModel, Sample
 __all__ = ["FAULT_WINDOW", "StudySpec", "failure_kind", "run_sample"]
 
 FAULT_WINDOW = (0.5, 6.0)  # [s] faults start in this window of the run (clipped to its end)
+STUDY_PLANT_BACKEND = "vm"
+"""The backend of a study's plants (their robots are perturbed per sample: one compile each
+would cost more than the VM's slower steps; see :mod:`hqp_dex.sim.plant`)."""
 
 
 @dataclass(frozen=True)
@@ -164,6 +167,9 @@ def run_sample(spec_dict: Mapping[str, Any], controller: str, sample_id: int) ->
         build_time = time.perf_counter() - t0
 
         plant = truth.build_plant(seed=sample.noise_seed)
+        # the perturbed robot is a new expression graph per sample: compiling it would cost
+        # more than the VM's slower steps save in one run; the nominal controller is compiled
+        plant.use_backend(STUDY_PLANT_BACKEND)
 
         def prepare(ctrl: Any) -> None:
             nonlocal injector
