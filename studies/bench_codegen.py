@@ -131,7 +131,7 @@ def main() -> None:
     lines.append(f"| all | {tot_c:.2f} | {tot_vm:.2f} | | {tot_vm / tot_c:.1f} |")
     lines += [
         "",
-        "The closure of eqs. (14)-(15) on today's per-tick path (`GraspSystem.evaluate`: "
+        "The closure of eqs. (14)-(15) by the python backend (`GraspSystem.evaluate` per finger: "
         "Pinocchio's kinematics, then per finger its placement, Jacobian and buffered "
         f"extended-finger function): {float(np.median(today)):.1f} us per call, "
         f"{float(np.median(today)) / float(np.median(c_runs[f'{prefix}_grasp_kinematics'])):.0f}x "

@@ -585,6 +585,65 @@ def command_time(checkout: Path, controller: str, backend: str | None, timeout: 
     return wall
 
 
+PAIRED_SNIPPET = """
+import json, sys, time
+spec = json.loads(sys.argv[1])
+sys.path.insert(0, spec["checkout"])
+import numpy as np
+from hqp_dex.problems.exchange import load_exchange
+sc = load_exchange()
+plant = sc.build_plant()
+plant.use_backend("c")
+backends = spec["backends"]
+ctrls = {}
+for b in backends:
+    ctrls[b] = sc.controllers()[spec["controller"]].build()
+    ctrls[b].use_backend(b)
+n = round(sc.controllers()[spec["controller"]].duration / sc.step)
+times = {b: np.zeros(n) for b in backends}
+dev = 0.0
+clock = time.perf_counter
+for k in range(n):
+    q, v, f = plant.q.copy(), plant.v.copy(), plant.measure_normal_forces()
+    order = backends if k % 2 == 0 else backends[::-1]
+    taus = {}
+    for b in order:
+        a = clock()
+        taus[b], _ = ctrls[b].tick(q, v, f, sc.step)
+        times[b][k] = clock() - a
+    ref = taus[backends[0]]
+    dev = max(dev, max(float(np.abs(t - ref).max()) for t in taus.values()))
+    plant.step(ref, sc.step)
+out = {b: float(np.median(t) * 1e6) for b, t in times.items()}
+out["max_tau_deviation"] = dev
+print(MARKER_PLACEHOLDER + json.dumps(out), flush=True)
+""".replace("MARKER_PLACEHOLDER", repr(MARKER))
+
+
+def paired_ticks(
+    checkout: Path, controller: str, backends: Sequence[str], timeout: float
+) -> dict[str, float]:
+    """Median controller tick [us] of each backend, measured in lockstep in one process: one
+    controller per backend, each tick fed the same joints and forces (the plant follows the
+    first backend's torques), the order alternating tick by tick, so that the machine's drift
+    affects every backend alike; and the largest torque deviation between the backends."""
+    spec = json.dumps(
+        {"checkout": str(checkout), "controller": controller, "backends": list(backends)}
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", PAIRED_SNIPPET, spec],
+        cwd=checkout,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+    payload = [ln for ln in proc.stdout.splitlines() if ln.startswith(MARKER)]
+    if proc.returncode != 0 or len(payload) != 1:
+        raise BenchError(f"paired ticks failed:\n{proc.stdout}\n{proc.stderr}")
+    return dict(json.loads(payload[0][len(MARKER) :]))
+
+
 def positive(text: str) -> float:
     value = float(text)
     if not value > 0:
@@ -655,6 +714,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="also time generating and compiling the loop's functions into an empty cache",
     )
+    parser.add_argument(
+        "--paired",
+        type=count,
+        default=0,
+        help="also time the controller tick of every --backends backend in lockstep in one "
+        "process (the same inputs each tick, order alternating), this many times",
+    )
     parser.add_argument("--timeout", type=positive, default=900.0, help="per run [s]")
     parser.add_argument("--out", type=Path, help="CSV of the summary table")
     parser.add_argument("--runs-out", type=Path, help="CSV of every run")
@@ -700,6 +766,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             runs.append(run)
             bar.update(1)
     compare_trajectories(runs)
+    paired: list[tuple[str, dict[str, float]]] = []
+    if args.paired and args.backends:
+        for _ in range(args.paired):
+            for c in args.controllers:
+                paired.append((c, paired_ticks(args.current, c, args.backends, args.timeout)))
     commands: list[tuple[str, str, float]] = []
     for rep_ in range(args.command_repeats):
         for c in args.controllers:
@@ -724,6 +795,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary = summarise(runs, list(trees), args.controllers, reference)
     print(f"### Median over repeats of the per-run medians (ratio: against {reference})\n")
     print(summary_table(summary) + "\n")
+    if paired:
+        print("### Controller tick in lockstep, one process (median [us] per run)\n")
+        head = ["controller", *args.backends, *(f"{b} / {reference}" for b in args.backends[1:])]
+        rows = []
+        for c, r in paired:
+            rows.append(
+                [c, *(fmt(r[b]) for b in args.backends)]
+                + [fmt(r[b] / r[reference], 3) for b in args.backends[1:]]
+            )
+        print(
+            markdown(
+                [*head, "max tau dev [N m]"],
+                [
+                    [*row, f"{r['max_tau_deviation']:.1e}"]
+                    for row, (_, r) in zip(rows, paired, strict=True)
+                ],
+            )
+            + "\n"
+        )
     if commands:
         print("### The whole 'hqp-dex run exchange' command (figures included), median [s]\n")
         rows = []
