@@ -252,14 +252,16 @@ PARITY_CHANNELS = (
 
 @pytest.mark.parametrize("controller", ["projection", "hqp"])
 def test_c_and_vm_runs_agree(exchange, exchange_runs, controller):
-    """The first 1.2 s (approach, first touches, the tips joining) with the vm backend equal
-    the shared c-backend runs' to 1e-9 of each channel's scale."""
+    """The whole run with the vm backend equals the shared c-backend run to 1e-9 of each
+    channel's scale (every phase: approach, contacts, sliding, handover, release)."""
     from hqp_dex.scenario import run_scenario
 
     full = exchange_runs[controller]
     assert full.summary["backend"] == "c" and full.summary["controller_backend"] == "c"
-    vm = run_scenario(exchange, controller=controller, duration=1.2, progress=False, backend="vm")
+    vm = run_scenario(exchange, controller=controller, progress=False, backend="vm")
     assert vm.summary["backend"] == "vm"
+    assert vm["t"].size == full["t"].size
+    assert vm.summary["success"] and full.summary["success"]
     n = vm["t"].size
     for ch in PARITY_CHANNELS:
         a, b = vm[ch].astype(float), full[ch][:n].astype(float)
