@@ -319,3 +319,32 @@ def test_fused_closure_is_the_per_finger_evaluation(exchange, rng):
             )
     with pytest.raises(UnknownNameError, match="backend"):
         fused.use_backend("gpu")
+
+
+@pytest.mark.parametrize("backend", ["vm", "c"])
+def test_fused_manipulability_is_eq29_and_its_gradient(exchange, rng, backend):
+    """``w`` and ``dw/dq`` of the fused function against :func:`manipulability` (the
+    kinematic-Hessian formula) and against central differences of ``w``."""
+    from hqp_dex.tasks.manipulability import FusedManipulability, manipulability
+
+    robot = exchange.robot
+    for frame in robot.finger_frames:
+        fused = FusedManipulability(robot, frame, backend)
+        for _ in range(4):
+            q = rng.uniform(-1.5, 1.5, robot.nq)
+            robot.update(q, hessians=True)
+            w, dw = fused()
+            w_ref, dw_ref = manipulability(robot, frame, gradient=True)
+            assert abs(w - w_ref) <= 1e-12 * max(1.0, w_ref)
+            assert dw_ref is not None
+            np.testing.assert_allclose(dw, dw_ref, rtol=0, atol=1e-11 * max(1.0, w_ref))
+            h = 1e-6
+            fd = np.zeros(robot.nq)
+            for k in range(robot.nq):
+                e = np.zeros(robot.nq)
+                e[k] = h
+                robot.update(q + e)
+                wp = fused()[0]
+                robot.update(q - e)
+                fd[k] = (wp - fused()[0]) / (2 * h)
+            np.testing.assert_allclose(dw, fd, rtol=0, atol=1e-6 * max(1.0, w_ref))

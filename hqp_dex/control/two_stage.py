@@ -51,7 +51,7 @@ from hqp_dex.control.resolver import MainTask, Resolver, ResolverTick, TaskEvent
 from hqp_dex.control.schedule import ObjectTrajectory, Phase, PhaseKind, PhaseSchedule, TipMode
 from hqp_dex.exceptions import ModelError, SolverError
 from hqp_dex.robots.robot import RobotModel
-from hqp_dex.tasks.manipulability import manipulability
+from hqp_dex.tasks.manipulability import FusedManipulability, manipulability
 from hqp_dex.tasks.task import TaskContext
 
 FloatArray = NDArray[np.float64]
@@ -256,6 +256,7 @@ class TwoStageController:
         self._P = np.eye(self.N)
         self._dt = 1e-3
         self._w = np.zeros(self.N)
+        self._w_fused: list[FusedManipulability] = []
         self._touching = np.zeros(self.N, dtype=np.int64)
         self._joined = np.full(self.N, -np.inf)
         self._f_transfer_start = self.nominal.copy()
@@ -356,6 +357,14 @@ class TwoStageController:
         """
         self.second.use_backend(backend)
         self.clik.use_backend(backend)
+        for task in getattr(self.resolver, "tasks", ()):
+            if hasattr(task, "use_backend"):
+                task.use_backend(self.robot, backend)
+        self._w_fused = (
+            []
+            if backend == "python"
+            else [FusedManipulability(self.robot, f.frame, backend) for f in self.fingers]
+        )
 
     @property
     def backend(self) -> str:
@@ -447,8 +456,12 @@ class TwoStageController:
         else:
             qtd = main
         first_stage_time = time.perf_counter() - t0
-        for i, f in enumerate(self.fingers):
-            self._w[i] = manipulability(self.robot, f.frame)[0]
+        if self._w_fused:
+            for i, fw in enumerate(self._w_fused):
+                self._w[i] = fw()[0]
+        else:
+            for i, f in enumerate(self.fingers):
+                self._w[i] = manipulability(self.robot, f.frame)[0]
         self.clik.integrate(qtd, dt)
         # 5. second stage
         qddot_d = None

@@ -109,6 +109,14 @@ class RobotModel:
 
     # ------------------------------------------------------------------ kinematics
 
+    @property
+    def updated_q(self) -> FloatArray:
+        """The configuration of the last :meth:`update` [rad], ``(nq,)`` (NaN before the
+        first; read-only view): what the frame quantities are evaluated at."""
+        view = self._q.view()
+        view.flags.writeable = False
+        return view
+
     def update(self, q: ArrayLike, *, hessians: bool = False) -> None:
         """Compute placements and Jacobians (and optionally kinematic Hessians) at ``q``.
 

@@ -13,23 +13,30 @@ eq. 30; the form above is, and the finite-difference test checks it.)
 In a hierarchy of QPs the task is the inequality ``w >= w_bar`` itself, linearised as
 ``dw/dq q_dot >= K_w (w_bar - w)``, with a row only within ``margin`` of the threshold (farther,
 no one-tick step can reach it); the manipulability tasks of all fingers share one level.
+
+:class:`FusedManipulability` is ``w`` and ``dw/dq`` of one frame as one CasADi function of
+``q`` (the frame Jacobian from :class:`~hqp_dex.robots.SymbolicKinematics`, ``dw/dq`` by
+automatic differentiation, which is the formula above), evaluated by CasADi's VM or as
+compiled C: :meth:`Manipulability.use_backend` (the compiled loop).
 """
 
 from __future__ import annotations
 
 import math
 
+import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
 from hqp_dex.exceptions import ModelError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.rows import Inequality, TaskRows
+from hqp_dex.symbolic import c_identifier, dense_function
 from hqp_dex.tasks.task import Task, TaskContext, TaskValue
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Manipulability", "manipulability"]
+__all__ = ["FusedManipulability", "Manipulability", "manipulability"]
 
 
 def manipulability(
@@ -46,6 +53,38 @@ def manipulability(
     H = robot.frame_hessian(frame)
     A = np.linalg.solve(JJt, J)  # (J J^T)^-1 J
     return w, w * np.einsum("ab,abk->k", A, H)
+
+
+class FusedManipulability:
+    """``w`` (eq. 29) and ``dw/dq`` ``(nq,)`` of one frame as one fused function, evaluated at
+    the robot's last :meth:`~hqp_dex.robots.RobotModel.update` (what :func:`manipulability`
+    reads).
+
+    Args:
+        robot: The robot.
+        frame: The finger frame.
+        backend: ``"vm"`` or ``"c"`` (:mod:`hqp_dex.codegen.backend`).
+    """
+
+    def __init__(self, robot: RobotModel, frame: str, backend: str) -> None:
+        from hqp_dex.codegen.backend import buffered
+        from hqp_dex.robots.symbolic import SymbolicKinematics
+
+        kin = SymbolicKinematics(robot, [frame])
+        J = kin.jacobian(frame)
+        w = ca.sqrt(ca.fmax(ca.det(ca.mtimes(J, J.T)), 0.0))
+        name = f"manipulability_{c_identifier(robot.name)}_{c_identifier(frame)}"
+        f = dense_function(name, [kin.q], [w, ca.gradient(w, kin.q)], ["q"], ["w", "dw"])
+        self.robot = robot
+        self.frame = frame
+        self._f = buffered(f, backend)  # type: ignore[arg-type]
+
+    def __call__(self) -> tuple[float, FloatArray]:
+        """``w`` and ``dw/dq`` (a buffer, overwritten by the next call)."""
+        f = self._f
+        f.inputs[0][:] = self.robot.updated_q
+        f.eval()
+        return float(f.outputs[0][0]), f.outputs[1]
 
 
 class Manipulability(Task):
@@ -83,6 +122,22 @@ class Manipulability(Task):
         if not (math.isfinite(margin) and margin >= 0.0):
             raise ModelError(f"manipulability: margin should be finite and >= 0 but got {margin!r}")
         self.margin = float(margin)
+        self._fused: FusedManipulability | None = None
+
+    def use_backend(self, robot: RobotModel, backend: str) -> None:
+        """Evaluate ``w`` and ``dw/dq`` by ``backend``: ``"python"`` (:func:`manipulability`,
+        Pinocchio) or one :class:`FusedManipulability` of ``robot`` (``"vm"``, ``"c"``); a
+        context of another robot falls back to Python."""
+        self._fused = (
+            None if backend == "python" else FusedManipulability(robot, self.frame, backend)
+        )
+
+    def _w(self, ctx: TaskContext, gradient: bool) -> tuple[float, FloatArray | None]:
+        fused = self._fused
+        if fused is not None and fused.robot is ctx.robot:
+            w, dw = fused()
+            return w, (dw.copy() if gradient else None)
+        return manipulability(ctx.robot, self.frame, gradient=gradient)
 
     def sigma_of(self, w: float) -> float:
         """``sigma_w`` of eq. (30) for the manipulability ``w``."""
@@ -93,10 +148,10 @@ class Manipulability(Task):
         """``w`` and, when ``w < w_bar + margin``, ``dw/dq~`` ``(ctx.n,)`` (else ``None``): the
         row of ``w >= w_bar`` (linearised) in the HQP first stage
         (:mod:`hqp_dex.control.hqp_stage`)."""
-        w, _ = manipulability(ctx.robot, self.frame)
+        w, _ = self._w(ctx, False)
         if w >= self.threshold + margin:
             return w, None
-        w, dw = manipulability(ctx.robot, self.frame, gradient=True)
+        w, dw = self._w(ctx, True)
         row = np.zeros(ctx.n)
         row[: ctx.robot.nq] = dw
         return w, row
@@ -116,10 +171,10 @@ class Manipulability(Task):
 
     def compute(self, ctx: TaskContext) -> TaskValue:
         J = np.zeros((1, ctx.n))
-        w, _ = manipulability(ctx.robot, self.frame)
+        w, _ = self._w(ctx, False)
         if w >= self.threshold:
             return TaskValue(np.zeros(1), J)
-        w, dw = manipulability(ctx.robot, self.frame, gradient=True)
+        w, dw = self._w(ctx, True)
         gap = self.threshold - w
         J[0, : ctx.robot.nq] = -gap * dw  # type: ignore[operator]
         return TaskValue(np.array([self.sigma_of(w)]), J)
