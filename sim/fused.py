@@ -66,7 +66,8 @@ STEP_OUTPUTS = (
     "slipping",
 )
 """Outputs: the state after the step ``(2 nq + 6 + 4 N,)``; the status ``(1,)``: the largest
-closest-point residual of the step [m], NaN when the torques or the new state are not finite;
+closest-point residual of the step [m], NaN when the torques, the new state or the contact
+forces are not finite;
 at the new state, the pad compressions ``(N,)`` [m], the contact points and normals in the
 world ``(N, 2)``, the contact flags ``(N,)`` (0/1), the normal and tangential forces ``(N,)``
 [N] and the slip flags ``(N,)`` (0/1)."""
@@ -248,11 +249,13 @@ def plant_step_function(plant: Plant, name: str = "plant_step") -> ca.Function:
         slid = c_loc - ca.sign(delta) * ca.fmin(ca.fabs(delta), lim) * t_loc
         kept = ca.if_else(rec["slipping"][i] > 0.5, slid, a_i)
         a_new = ca.if_else(anchored[i] < 0.5, c_loc, kept)
-        new_anchor.append(ca.if_else(inside, a_new, zero2).T)
-        new_flag.append(ca.if_else(inside, 1.0, 0.0))
+        # a frictionless tip keeps its anchor as it is (the Python step skips it)
+        new_anchor.append(ca.if_else(mu > 0.0, ca.if_else(inside, a_new, zero2), a_i).T)
+        new_flag.append(ca.if_else(mu > 0.0, ca.if_else(inside, 1.0, 0.0), anchored[i]))
     # NaN or inf when the torques or the new state are not (a product that CasADi does not
     # simplify away, and that adds nothing to a finite residual: 1e-300 |s| < eps res)
-    finite = 1e-300 * (ca.sum1(x_next) + ca.sum1(tau))
+    forces = ca.vertcat(*rec["force_normal"], *rec["force_tangential"])
+    finite = 1e-300 * (ca.sum1(x_next) + ca.sum1(tau) + ca.sum1(forces))
     s_next = ca.vertcat(
         x_next,
         ca.vertcat(*rec["xi_next"]),

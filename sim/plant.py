@@ -176,7 +176,9 @@ class Plant:
     def use_backend(self, backend: str) -> None:
         """Evaluate the steps with ``backend`` (one of :data:`PLANT_BACKENDS`) from now on;
         the state is kept. A plant without robot, object or tips has nothing to fuse and
-        stays on ``"python"``.
+        stays on ``"python"``. The fused step reads the physical parameters (object mass and
+        inertia, gravity, pads, friction) here and when :attr:`tips` is replaced: call it again
+        after changing :attr:`gravity` or :attr:`obj` in place.
 
         Raises:
             UnknownNameError: an unknown backend.
@@ -198,7 +200,7 @@ class Plant:
         self._bind_state()
         self._s[:] = state
         new = self._contact
-        for key in ("force_normal", "force_tangential", "delta_l", "points", "normals"):
+        for key in ("force_normal", "force_tangential", "delta_l", "xi", "points", "normals"):
             getattr(new, key)[...] = getattr(cs, key)
         new.in_contact[:] = cs.in_contact
         new.slipping[:] = cs.slipping
@@ -308,8 +310,12 @@ class Plant:
     def step(self, tau: ArrayLike, dt: float) -> None:
         """Advance by ``dt`` [s] with joint torques ``tau`` [N m] held constant (RK4)."""
         f = self._fused
-        if f is not None and type(tau) is np.ndarray and tau.shape == self._tau.shape:
+        if f is None:
+            tau_a = as_array("tau", tau, (self.nq,))
+        else:
             # the hot path: one call; the slow checks only when the status says so
+            if not (type(tau) is np.ndarray and tau.shape == self._tau.shape):
+                tau = as_array("tau", tau, (self.nq,), finite=False)
             i = f.inputs
             i[1][:] = tau
             if dt != self._dt:
@@ -318,8 +324,10 @@ class Plant:
             if self._status[0] <= RESIDUAL_TOL:
                 self._accept(dt)
                 return
-        tau_a = as_array("tau", tau, (self.nq,))
-        if f is not None:
+            # the step is refused or redone: the evaluation overwrote the contact record
+            # (views of its outputs), so restore it at the unchanged state first
+            self._deriv(self.x, self._zero_tau, record=True)
+            tau_a = as_array("tau", tau, (self.nq,))
             if not np.isfinite(self._s_next).all():
                 raise ModelError(f"the plant state became non-finite at t = {self.t + dt:.4f} s")
             self.fallback_steps += 1  # a closest point did not converge: the Python step

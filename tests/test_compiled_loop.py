@@ -102,11 +102,23 @@ def test_bad_torques_and_a_diverging_state_are_errors(exchange):
     bad = np.zeros(plant.nq)
     bad[3] = np.nan
     before = plant._s.copy()
-    with pytest.raises(NonFiniteError, match="tau"):
-        plant.step(bad, exchange.step)
-    assert np.array_equal(plant._s, before), "a refused step changed the state"
-    with pytest.raises(ModelError, match="non-finite"):
-        plant.step(np.full(plant.nq, 1e300), exchange.step)
+    cs = plant.contacts()
+    record = [cs.force_normal.copy(), cs.in_contact.copy(), cs.points.copy(), cs.delta_l.copy()]
+    for tau, error, match in (
+        (bad, NonFiniteError, "tau"),
+        (np.full(plant.nq, 1e300), ModelError, "non-finite"),
+    ):
+        with pytest.raises(error, match=match):
+            plant.step(tau, exchange.step)
+        assert np.array_equal(plant._s, before), "a refused step changed the state"
+        cs = plant.contacts()  # the record of the unchanged state, not the refused step's
+        np.testing.assert_allclose(cs.force_normal, record[0], rtol=0, atol=1e-9)
+        assert np.array_equal(cs.in_contact, record[1])
+        np.testing.assert_allclose(cs.points, record[2], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(cs.delta_l, record[3], rtol=0, atol=1e-12)
+    # the plant is not stuck, and a list of torques takes the fused path
+    plant.step(list(exchange.robot.gravity(plant.q)), exchange.step)
+    assert plant.fallback_steps == 0 and np.isfinite(plant._s).all()
     with pytest.raises(UnknownNameError, match="plant backend"):
         plant.use_backend("fortran")
 
@@ -134,12 +146,13 @@ def test_replaced_tips_take_effect_with_the_fused_step(exchange):
 def test_use_backend_keeps_the_state(exchange):
     plant = exchange.build_plant()
     before = plant._s.copy()
-    forces = plant.contacts().force_normal.copy()
-    plant.use_backend("vm")
-    assert np.array_equal(plant._s, before)
-    assert np.array_equal(plant.contacts().force_normal, forces)
-    plant.use_backend("python")
-    assert np.array_equal(plant._s, before) and plant.backend == "python"
+    cs = plant.contacts()
+    kept = {k: np.array(getattr(cs, k)) for k in cs.__dataclass_fields__}
+    for backend in ("vm", "python", "vm"):
+        plant.use_backend(backend)
+        assert np.array_equal(plant._s, before) and plant.backend == backend
+        for k, v in kept.items():
+            assert np.array_equal(getattr(plant.contacts(), k), v), (backend, k)
 
 
 @pytest.mark.parametrize("controller", ["projection", "hqp"])

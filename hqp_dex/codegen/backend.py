@@ -49,6 +49,9 @@ BACKENDS: tuple[Backend, ...] = ("c", "vm")
 COMPILE_FLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared")
 """Flags of the compiled backend's build (part of the cache key)."""
 
+COMPILE_TIMEOUT = 600.0
+"""Longest wait for the compiler [s] (a larger function is split, not waited for)."""
+
 CACHE_ENV = "HQP_DEX_CACHE"
 """Environment variable naming the cache folder of compiled functions."""
 
@@ -149,12 +152,21 @@ def compiled(
         c_file.write_text(src)
         out = Path(tmp) / lib.name
         cmd = [cc, *flags, str(c_file), "-o", str(out), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        label = " ".join([Path(cc).name, *flags])
+        try:
+            proc = subprocess.run(
+                cmd, capture_output=True, text=True, check=False, timeout=COMPILE_TIMEOUT
+            )
+        except subprocess.TimeoutExpired:
+            raise CompileError(name, label, f"no result after {COMPILE_TIMEOUT:g} s") from None
         if proc.returncode != 0 or not out.exists():
             tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
-            raise CompileError(name, " ".join([Path(cc).name, *flags]), tail)
+            raise CompileError(name, label, tail)
         os.replace(out, lib)  # atomic: a concurrent run sees the whole file or none
-    return ca.external(name, str(lib))
+    try:
+        return ca.external(name, str(lib))
+    except RuntimeError as exc:  # built but not loadable (e.g. a cache folder mounted noexec)
+        raise CompileError(name, label, f"the built library {lib} does not load: {exc}") from None
 
 
 def buffered(function: ca.Function, backend: Backend) -> BufferedFunction:

@@ -355,16 +355,22 @@ class TwoStageController:
             UnknownNameError: an unknown backend.
             CompileError: ``"c"`` without a working C compiler.
         """
-        self.second.use_backend(backend)
-        self.clik.use_backend(backend)
-        for task in getattr(self.resolver, "tasks", ()):
-            if hasattr(task, "use_backend"):
-                task.use_backend(self.robot, backend)
-        self._w_fused = (
-            []
-            if backend == "python"
-            else [FusedManipulability(self.robot, f.frame, backend) for f in self.fingers]
-        )
+        previous = self.backend
+        try:
+            self.second.use_backend(backend)
+            self.clik.use_backend(backend)
+            for task in getattr(self.resolver, "tasks", ()):
+                if hasattr(task, "use_backend"):
+                    task.use_backend(self.robot, backend)
+            self._w_fused = (
+                []
+                if backend == "python"
+                else [FusedManipulability(self.robot, f.frame, backend) for f in self.fingers]
+            )
+        except Exception:
+            if backend != previous:  # not half on the new backend: all back on the old one
+                self.use_backend(previous)
+            raise
 
     @property
     def backend(self) -> str:
