@@ -413,14 +413,10 @@ def _controller(sc: Scenario, name: str | None) -> str:
 def _backend(name: str | None) -> str:
     """``--backend``: ``c``, ``vm``, ``python`` or the default (``c`` where a C compiler is
     found, else ``vm`` with a one-line notice on stderr)."""
-    from hqp_dex.codegen.backend import BACKENDS, resolve_backend
+    from hqp_dex.codegen.backend import LOOP_BACKENDS, resolve_backend
 
-    if name == "python":
-        return name
-    if name is not None and name not in BACKENDS:
-        raise ArgumentError(
-            "--backend", f"expected one of {[*BACKENDS, 'python']} but got {name!r}"
-        )
+    if name is not None and name not in LOOP_BACKENDS:
+        raise ArgumentError("--backend", f"expected one of {list(LOOP_BACKENDS)} but got {name!r}")
     try:
         backend, notice = resolve_backend(name)
     except CompileError as exc:

@@ -21,7 +21,7 @@ the contacts at the new state, exactly as :meth:`Plant.step` does with Pinocchio
 Inputs in :data:`STEP_INPUTS`, outputs in :data:`STEP_OUTPUTS`. The function
 is evaluated through the CasADi virtual machine or as compiled C
 (:mod:`hqp_dex.codegen.backend`); it is checked against the Python step in
-``tests/test_plant_fused.py``.
+``tests/test_compiled_loop.py``.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hqp_dex.robots.symbolic import SymbolicKinematics
+from hqp_dex.spaces import PLANAR
 
 if TYPE_CHECKING:
     from hqp_dex.sim.plant import Plant
@@ -104,12 +105,8 @@ def step_parameters(plant: Plant) -> FloatArray:
 
 
 def _perp(u: Any) -> Any:
-    """``u`` rotated by +90 deg in the plane."""
-    return ca.vertcat(-u[1], u[0])
-
-
-def _cross2(a: Any, b: Any) -> Any:
-    return a[0] * b[1] - a[1] * b[0]
+    """``u`` rotated by +90 deg in the plane: ``w x u = X(u)^T w`` for a unit ``w``."""
+    return PLANAR.cross_matrix(u).T
 
 
 def plant_step_function(plant: Plant, name: str = "plant_step") -> ca.Function:
@@ -196,7 +193,7 @@ def plant_step_function(plant: Plant, name: str = "plant_step") -> ca.Function:
             Jp = J6[:2, :] + ca.mtimes(_perp(rr), J6[2, :])
             tau_ext = tau_ext + ca.mtimes(Jp.T, F)
             F_obj = F_obj - F
-            M_obj = M_obj - _cross2(c_w - p_o, F)
+            M_obj = M_obj - ca.mtimes(PLANAR.cross_matrix(c_w - p_o), F)
             rec["xi_next"].append(xi)
             rec["delta_l"].append(rest - dist)
             rec["points"].append(c_w.T)

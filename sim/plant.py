@@ -22,7 +22,8 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
-from hqp_dex.exceptions import ConvergenceError, ModelError, UnknownNameError
+from hqp_dex.codegen.backend import LOOP_BACKENDS, check_backend
+from hqp_dex.exceptions import ConvergenceError, ModelError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.sim.contact import ForceSensor, TipContact
 from hqp_dex.surfaces.surface import Surface
@@ -32,7 +33,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = ["PLANT_BACKENDS", "ContactState", "Plant", "RigidObject"]
 
-PLANT_BACKENDS = ("python", "vm", "c")
+PLANT_BACKENDS = LOOP_BACKENDS
 """How :meth:`Plant.step` is evaluated: ``"python"`` (Pinocchio and numpy, the reference),
 ``"vm"`` or ``"c"`` (the fused step of :mod:`hqp_dex.sim.fused` through CasADi's virtual
 machine or compiled C, :mod:`hqp_dex.codegen.backend`)."""
@@ -128,8 +129,6 @@ class Plant:
         gravity: ArrayLike | None = None,
         backend: str = "python",
     ) -> None:
-        if backend not in PLANT_BACKENDS:
-            raise UnknownNameError("plant backend", str(backend), list(PLANT_BACKENDS))
         if robot is not None and not robot.space.is_planar:
             raise ModelError("the plant simulates planar systems; got a spatial robot")
         if tips and (robot is None or obj is None):
@@ -184,8 +183,7 @@ class Plant:
             UnknownNameError: an unknown backend.
             CompileError: ``"c"`` without a working C compiler (the plant is unchanged).
         """
-        if backend not in PLANT_BACKENDS:
-            raise UnknownNameError("plant backend", str(backend), list(PLANT_BACKENDS))
+        check_backend(backend, "plant backend")
         fused: BufferedFunction | None = None
         if backend != "python" and self.robot is not None and self.obj is not None and self.N:
             from hqp_dex.codegen.backend import buffered
@@ -224,6 +222,7 @@ class Plant:
         if f is not None:
             o = f.outputs
             self._s_next, self._status = o[0], o[1]
+            self._in_contact_out, self._slipping_out = o[5], o[8]
             self._contact = ContactState(
                 in_contact=np.zeros(N, dtype=bool),
                 force_normal=o[6],
@@ -259,6 +258,15 @@ class Plant:
             from hqp_dex.sim.fused import step_parameters
 
             self._fused.inputs[3][:] = step_parameters(self)
+
+    @property
+    def packed_state(self) -> FloatArray:
+        """The whole state in the layout of :func:`hqp_dex.sim.fused.state_layout`: ``x``, the
+        closest points' warm starts, the friction anchors and their flags (a read-only view;
+        the input of the fused step)."""
+        view = self._s.view()
+        view.flags.writeable = False
+        return view
 
     @property
     def q(self) -> FloatArray:
@@ -350,8 +358,8 @@ class Plant:
         self._s[:] = self._s_next
         self.t += dt
         cs = self._contact
-        np.greater(self._fused.outputs[5], 0.5, out=cs.in_contact)  # type: ignore[union-attr]
-        np.greater(self._fused.outputs[8], 0.5, out=cs.slipping)  # type: ignore[union-attr]
+        np.greater(self._in_contact_out, 0.5, out=cs.in_contact)
+        np.greater(self._slipping_out, 0.5, out=cs.slipping)
         if self.sensor.delay:
             self._slot = (self._slot + 1) % self._history.shape[0]
             self._history[self._slot] = cs.force_normal

@@ -547,12 +547,13 @@ with tempfile.TemporaryDirectory() as cache:
 """.replace("MARKER_PLACEHOLDER", repr(MARKER))
 
 
-def compile_times(checkout: Path, controllers: Sequence[str], timeout: float) -> dict[str, float]:
-    """Wall time [s] of generating and compiling each function of the compiled loop into a
-    fresh, empty cache (a second function with the same source is a cache hit: ~0 s)."""
-    spec = json.dumps({"checkout": str(checkout), "controllers": list(controllers)})
+def run_snippet(
+    snippet: str, spec: dict[str, Any], checkout: Path, timeout: float, what: str
+) -> dict[str, float]:
+    """Run ``snippet`` with the JSON ``spec`` in a fresh interpreter in ``checkout``; the JSON
+    object it printed after :data:`MARKER`."""
     proc = subprocess.run(
-        [sys.executable, "-c", COMPILE_SNIPPET, spec],
+        [sys.executable, "-c", snippet, json.dumps(spec)],
         cwd=checkout,
         capture_output=True,
         text=True,
@@ -561,8 +562,15 @@ def compile_times(checkout: Path, controllers: Sequence[str], timeout: float) ->
     )
     payload = [ln for ln in proc.stdout.splitlines() if ln.startswith(MARKER)]
     if proc.returncode != 0 or len(payload) != 1:
-        raise BenchError(f"compile timing failed:\n{proc.stdout}\n{proc.stderr}")
+        raise BenchError(f"{what} failed:\n{proc.stdout}\n{proc.stderr}")
     return dict(json.loads(payload[0][len(MARKER) :]))
+
+
+def compile_times(checkout: Path, controllers: Sequence[str], timeout: float) -> dict[str, float]:
+    """Wall time [s] of generating and compiling each function of the compiled loop into a
+    fresh, empty cache (a second function with the same source is a cache hit: ~0 s)."""
+    spec = {"checkout": str(checkout), "controllers": list(controllers)}
+    return run_snippet(COMPILE_SNIPPET, spec, checkout, timeout, "compile timing")
 
 
 def command_time(checkout: Path, controller: str, backend: str | None, timeout: float) -> float:
@@ -627,21 +635,8 @@ def paired_ticks(
     controller per backend, each tick fed the same joints and forces (the plant follows the
     first backend's torques), the order alternating tick by tick, so that the machine's drift
     affects every backend alike; and the largest torque deviation between the backends."""
-    spec = json.dumps(
-        {"checkout": str(checkout), "controller": controller, "backends": list(backends)}
-    )
-    proc = subprocess.run(
-        [sys.executable, "-c", PAIRED_SNIPPET, spec],
-        cwd=checkout,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        check=False,
-    )
-    payload = [ln for ln in proc.stdout.splitlines() if ln.startswith(MARKER)]
-    if proc.returncode != 0 or len(payload) != 1:
-        raise BenchError(f"paired ticks failed:\n{proc.stdout}\n{proc.stderr}")
-    return dict(json.loads(payload[0][len(MARKER) :]))
+    spec = {"checkout": str(checkout), "controller": controller, "backends": list(backends)}
+    return run_snippet(PAIRED_SNIPPET, spec, checkout, timeout, "paired ticks")
 
 
 def positive(text: str) -> float:

@@ -18,6 +18,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+from test_exchange_pinned import CHANNELS as PINNED_CHANNELS
 
 from hqp_dex.cli import main
 from hqp_dex.codegen.backend import compiled, find_compiler, resolve_backend
@@ -246,21 +247,7 @@ def test_compiler_failure_names_the_function(repo_tmp, monkeypatch):
 # ---------------------------------------------------------------------- parity of runs
 
 
-PARITY_CHANNELS = (
-    "q",
-    "q_dot",
-    "tau",
-    "q_d",
-    "eta_d",
-    "object_pose",
-    "force_normal",
-    "force_true",
-    "force_desired",
-    "in_contact",
-    "in_grasp",
-    "slipping",
-    "qdot_command",
-)
+PARITY_CHANNELS = (*PINNED_CHANNELS, "tau", "in_contact", "in_grasp", "slipping")
 
 
 @pytest.mark.parametrize("controller", ["projection", "hqp"])

@@ -34,9 +34,11 @@ from hqp_dex.symbolic import BufferedFunction
 __all__ = [
     "BACKENDS",
     "COMPILE_FLAGS",
+    "LOOP_BACKENDS",
     "Backend",
     "buffered",
     "cache_dir",
+    "check_backend",
     "compiled",
     "find_compiler",
     "resolve_backend",
@@ -44,7 +46,11 @@ __all__ = [
 
 Backend = Literal["c", "vm"]
 BACKENDS: tuple[Backend, ...] = ("c", "vm")
-"""The evaluation backends (see the module's docstring)."""
+"""The evaluation backends of a fused function (see the module's docstring)."""
+
+LOOP_BACKENDS = ("python", "vm", "c")
+"""What the loop's parts accept: ``"python"`` (their Pinocchio/numpy reference) or one of
+:data:`BACKENDS` (their fused functions)."""
 
 COMPILE_FLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared")
 """Flags of the compiled backend's build (part of the cache key)."""
@@ -69,12 +75,23 @@ def find_compiler() -> str | None:
     return None
 
 
-def resolve_backend(requested: str | None = None) -> tuple[Backend, str | None]:
+def check_backend(backend: str, what: str = "backend") -> str:
+    """``backend`` if it is one of :data:`LOOP_BACKENDS`.
+
+    Raises:
+        UnknownNameError: naming ``what`` and the valid backends.
+    """
+    if backend not in LOOP_BACKENDS:
+        raise UnknownNameError(what, str(backend), list(LOOP_BACKENDS))
+    return backend
+
+
+def resolve_backend(requested: str | None = None) -> tuple[str, str | None]:
     """The backend to run with, and a one-line notice when the default had to fall back.
 
     Args:
-        requested: ``"c"``, ``"vm"``, or ``None`` for the default (``"c"`` where a C compiler
-            is found, else ``"vm"``).
+        requested: One of :data:`LOOP_BACKENDS`, or ``None`` for the default (``"c"`` where a
+            C compiler is found, else ``"vm"``).
 
     Returns:
         The backend and ``None``, or ``("vm", notice)`` when no compiler was found for the
@@ -84,10 +101,10 @@ def resolve_backend(requested: str | None = None) -> tuple[Backend, str | None]:
         UnknownNameError: a name that is no backend.
         CompileError: ``"c"`` asked for explicitly without a C compiler.
     """
-    if requested is not None and requested not in BACKENDS:
-        raise UnknownNameError("backend", str(requested), list(BACKENDS))
-    if requested == "vm":
-        return "vm", None
+    if requested is not None:
+        check_backend(requested)
+    if requested in ("python", "vm"):
+        return requested, None
     cc = find_compiler()
     if cc is None:
         why = (

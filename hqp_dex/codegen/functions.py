@@ -234,10 +234,14 @@ def library_functions(
             )
         )
     if plant is not None:
-        from hqp_dex.sim.fused import plant_step_function
+        from hqp_dex.sim.fused import plant_step_function, state_layout
+        from hqp_dex.sim.plant import RESIDUAL_TOL
 
-        nq, n_tips = plant.nq, plant.N
-        nx = 2 * nq + 6
+        lay = state_layout(plant.nq, plant.N)
+
+        def span(key: str) -> str:
+            return f"{lay[key].start}..{lay[key].stop - 1}"
+
         out.append(
             LibraryFunction(
                 plant_step_function(plant, name=f"{prefix}_plant_step"),
@@ -262,12 +266,13 @@ def library_functions(
                     "slipping": "- (0/1)",
                 },
                 notes={
-                    "s": f"x = (q, p_o, phi_o, q_dot, v_o, w_o) in 0..{nx - 1}, the warm starts "
-                    f"xi in {nx}..{nx + n_tips - 1}, the anchors (row-major ({n_tips}, 2)) in "
-                    f"{nx + n_tips}..{nx + 3 * n_tips - 1}, their 0/1 flags after them",
+                    "s": f"x = (q, p_o, phi_o, q_dot, v_o, w_o) in {span('x')}, the warm starts "
+                    f"xi in {span('xi')}, the anchors (row-major ({plant.N}, 2)) in "
+                    f"{span('anchor')}, their 0/1 flags in {span('anchored')}",
                     "params": "(m, I, g_x, g_y), then (l, k, d, mu, k_t, d_t) per tip",
-                    "status": "the largest closest-point residual; above 1e-10 m redo the "
-                    "step with a robust search (NaN: the torques or the state not finite)",
+                    "status": f"the largest closest-point residual; above {RESIDUAL_TOL:g} m "
+                    "redo the step with a robust search (NaN: the torques, the state or the "
+                    "forces not finite)",
                 },
                 role="plant",
             )
@@ -358,7 +363,7 @@ def record_tick(
     from hqp_dex.sim.fused import step_parameters
 
     plant_in = {
-        "s": plant._s.copy(),
+        "s": plant.packed_state.copy(),
         "tau": np.array(record["tau"][-1], dtype=np.float64),
         "dt": np.array([scene.step]),
         "params": step_parameters(plant),

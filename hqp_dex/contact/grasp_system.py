@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
 from hqp_dex.contact.extended_finger import ExtendedFinger
-from hqp_dex.exceptions import ConvergenceError, ModelError, UnknownNameError
+from hqp_dex.exceptions import ConvergenceError, ModelError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.symbolic import BufferedFunction, dense_function
 
@@ -146,8 +146,9 @@ class GraspSystem:
         Raises:
             UnknownNameError: an unknown backend.
         """
-        if backend not in ("python", "vm", "c"):
-            raise UnknownNameError("backend", str(backend), ["python", "vm", "c"])
+        from hqp_dex.codegen.backend import check_backend
+
+        check_backend(backend)
         self._fused = None if backend == "python" else BufferedFunction(self.closure_function())
         self.backend = backend
 

@@ -133,8 +133,13 @@ class ParallelForcePosition:
         P = ca.SX.sym("integral_projector", N, N)
         f_t, dt = ca.SX.sym("tangential_desired", N), ca.SX.sym("dt")
         at_q = ca.Function("at_q", [q], [e for f in frames for e in kin.placement(f)])
-        pose = dict(zip(frames, zip(*[iter(at_q(q))] * 2, strict=True), strict=True))
-        pose_d = dict(zip(frames, zip(*[iter(at_q(sym["q_d"]))] * 2, strict=True), strict=True))
+
+        def poses(x: ca.SX) -> dict[str, tuple[ca.SX, ca.SX]]:
+            """Position and rotation of every frame at the configuration ``x``."""
+            out = at_q(x)
+            return {f: (out[2 * k], out[2 * k + 1]) for k, f in enumerate(frames)}
+
+        pose, pose_d = poses(q), poses(sym["q_d"])
         tau = kin.gravity() + ca.mtimes(kin.mass_matrix(), sym["q_ddot_d"])
         o = [int(j) for j in self.other_joints]
         v_err = sym["q_dot_d"] - sym["q_dot"]
@@ -153,7 +158,7 @@ class ParallelForcePosition:
             inward = -normals[i, :].T
             f_ff = f_d[i] * inward
             if d == 2:
-                f_ff = f_ff + f_t[i] * ca.vertcat(-normals[i, 1], normals[i, 0])
+                f_ff = f_ff + f_t[i] * robot.space.cross_matrix(normals[i, :]).T  # t_i
             on = fc[i] > 0.5
             F = F + ca.if_else(
                 on, f_ff + (g.k_F * df_all[i] + g.k_I * integral_next[i]) * inward, 0.0
@@ -184,11 +189,9 @@ class ParallelForcePosition:
             UnknownNameError: an unknown backend.
             CompileError: ``"c"`` without a working C compiler.
         """
-        from hqp_dex.codegen.backend import buffered
-        from hqp_dex.exceptions import UnknownNameError
+        from hqp_dex.codegen.backend import buffered, check_backend
 
-        if backend not in ("python", "vm", "c"):
-            raise UnknownNameError("backend", str(backend), ["python", "vm", "c"])
+        check_backend(backend)
         self._fused = None if backend == "python" else buffered(self.symbolic(), backend)  # type: ignore[arg-type]
         self.backend = backend
 

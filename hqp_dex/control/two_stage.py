@@ -51,7 +51,11 @@ from hqp_dex.control.resolver import MainTask, Resolver, ResolverTick, TaskEvent
 from hqp_dex.control.schedule import ObjectTrajectory, Phase, PhaseKind, PhaseSchedule, TipMode
 from hqp_dex.exceptions import ModelError, SolverError
 from hqp_dex.robots.robot import RobotModel
-from hqp_dex.tasks.manipulability import FusedManipulability, manipulability
+from hqp_dex.tasks.manipulability import (
+    FusedManipulability,
+    fused_manipulability,
+    manipulability,
+)
 from hqp_dex.tasks.task import TaskContext
 
 FloatArray = NDArray[np.float64]
@@ -365,7 +369,7 @@ class TwoStageController:
             self._w_fused = (
                 []
                 if backend == "python"
-                else [FusedManipulability(self.robot, f.frame, backend) for f in self.fingers]
+                else [fused_manipulability(self.robot, f.frame, backend) for f in self.fingers]
             )
         except Exception:
             if backend != previous:  # not half on the new backend: all back on the old one

@@ -277,8 +277,7 @@ class SymbolicKinematics:
         f_a: list[Any] = [ca.SX.zeros(3)] * n
         Rl: list[Any] = [ca.SX.eye(3)] * n  # rotation child -> parent of joint i
         pl: list[Any] = [ca.SX.zeros(3)] * n  # child origin in the parent joint's frame [m]
-        for jt in self._joints:
-            i = self._joints.index(jt) + 1
+        for i, jt in enumerate(self._joints, start=1):
             qj, vj = self.q[jt.index_q], v[jt.index_q]
             a = ca.SX(jt.axis)
             if jt.revolute:

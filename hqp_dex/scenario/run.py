@@ -76,9 +76,7 @@ def run_scenario(
         raise UnknownNameError("controller", name, choices)
     choice = choices[name]
     T = choice.duration if duration is None else float(duration)
-    notice = None
-    if backend != "python":
-        backend, notice = resolve_backend(backend)
+    backend, notice = resolve_backend(backend)
     if plant is None:
         plant = scenario.build_plant(seed=seed)
         plant.use_backend(backend)

@@ -23,6 +23,7 @@ compiled C: :meth:`Manipulability.use_backend` (the compiled loop).
 from __future__ import annotations
 
 import math
+import weakref
 
 import casadi as ca
 import numpy as np
@@ -36,7 +37,7 @@ from hqp_dex.tasks.task import Task, TaskContext, TaskValue
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FusedManipulability", "Manipulability", "manipulability"]
+__all__ = ["FusedManipulability", "Manipulability", "fused_manipulability", "manipulability"]
 
 
 def manipulability(
@@ -58,7 +59,8 @@ def manipulability(
 class FusedManipulability:
     """``w`` (eq. 29) and ``dw/dq`` ``(nq,)`` of one frame as one fused function, evaluated at
     the robot's last :meth:`~hqp_dex.robots.RobotModel.update` (what :func:`manipulability`
-    reads).
+    reads), once per configuration: the task's rows, its value and the controller's record of
+    ``w`` in one tick share one evaluation (:func:`fused_manipulability`).
 
     Args:
         robot: The robot.
@@ -78,13 +80,31 @@ class FusedManipulability:
         self.robot = robot
         self.frame = frame
         self._f = buffered(f, backend)  # type: ignore[arg-type]
+        self._f.inputs[0][:] = np.nan  # no configuration evaluated yet
 
     def __call__(self) -> tuple[float, FloatArray]:
-        """``w`` and ``dw/dq`` (a buffer, overwritten by the next call)."""
+        """``w`` and ``dw/dq`` (a buffer, overwritten when the configuration changes)."""
         f = self._f
-        f.inputs[0][:] = self.robot.updated_q
-        f.eval()
+        q = self.robot.updated_q
+        if not np.array_equal(q, f.inputs[0]):
+            f.inputs[0][:] = q
+            f.eval()
         return float(f.outputs[0][0]), f.outputs[1]
+
+
+_FUSED: weakref.WeakKeyDictionary[RobotModel, dict[tuple[str, str], FusedManipulability]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def fused_manipulability(robot: RobotModel, frame: str, backend: str) -> FusedManipulability:
+    """The one :class:`FusedManipulability` of ``(robot, frame, backend)`` (built on first
+    use, kept while the robot lives)."""
+    per_robot = _FUSED.setdefault(robot, {})
+    key = (frame, backend)
+    if key not in per_robot:
+        per_robot[key] = FusedManipulability(robot, frame, backend)
+    return per_robot[key]
 
 
 class Manipulability(Task):
@@ -129,7 +149,7 @@ class Manipulability(Task):
         Pinocchio) or one :class:`FusedManipulability` of ``robot`` (``"vm"``, ``"c"``); a
         context of another robot falls back to Python."""
         self._fused = (
-            None if backend == "python" else FusedManipulability(robot, self.frame, backend)
+            None if backend == "python" else fused_manipulability(robot, self.frame, backend)
         )
 
     def _w(self, ctx: TaskContext, gradient: bool) -> tuple[float, FloatArray | None]:
