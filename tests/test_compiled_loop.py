@@ -348,3 +348,109 @@ def test_fused_manipulability_is_eq29_and_its_gradient(exchange, rng, backend):
                 robot.update(q - e)
                 fd[k] = (wp - fused()[0]) / (2 * h)
             np.testing.assert_allclose(dw, fd, rtol=0, atol=1e-6 * max(1.0, w_ref))
+
+
+def _limit_set(robot):
+    from hqp_dex.constraints import FingerCollision, JointLimits
+    from hqp_dex.constraints.cost import CostValue, Limit
+    from hqp_dex.rows import LimitRows
+
+    class Quadratic(Limit):  # no cost_expression: evaluated in Python beside the fused ones
+        def evaluate(self, robot, q):
+            return CostValue(float(q @ q), q.copy(), np.eye(q.size), 2.0 * q)
+
+        def rows(self, ctx, period):
+            return LimitRows()
+
+    return [
+        JointLimits(-0.6, np.linspace(0.3, 0.9, robot.nq), weight=2.0),
+        JointLimits(-0.2, 0.2, joints=[0, 3], k_j=3.0, delta=1.5, name="narrow"),
+        FingerCollision(robot.finger_frames, d_s=1.0, k=0.7, weight=0.5),
+        Quadratic("quadratic", weight=0.1),
+    ]
+
+
+@pytest.mark.parametrize("backend", ["vm", "c"])
+def test_fused_cost_sum_is_eqs_18_19(exchange, rng, backend):
+    """``C_Sigma`` and its gradient from one fused function (joint limits of eq. 33 with
+    per-joint and narrowed ranges, finger distances of eqs. 34-35 with a ``d_s`` that puts most
+    couples within it, and a Python-only limit summed in) against the per-limit Python
+    evaluation; the joint-limit gradient also against central differences."""
+    from hqp_dex.constraints.cost import WeightedCostSum
+    from hqp_dex.exceptions import ShapeError
+    from hqp_dex.robots.robot import RobotModel
+
+    robot = exchange.robot
+    limits = _limit_set(robot)
+    ref, fused = WeightedCostSum(limits), WeightedCostSum(limits)
+    fused.use_backend(robot, backend)
+    other = RobotModel(robot.model, robot.space, robot.finger_frames, robot.palm_frames)
+    near = beyond = inside = 0
+    for _ in range(40):
+        q = rng.uniform(-1.2, 1.2, robot.nq)
+        c_ref, g_ref = ref.value_and_gradient(robot, q)
+        c, g = fused.value_and_gradient(other, q)  # another robot of the same model
+        assert abs(c - c_ref) <= 1e-12 * max(1.0, abs(c_ref))
+        np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-11 * max(1.0, np.abs(g_ref).max()))
+        assert fused.value(other, q) == pytest.approx(c, rel=1e-15, abs=1e-15)
+        robot.update(q)
+        near += limits[2].evaluate(robot, q).psi.size > 0
+        beyond += limits[0].evaluate(robot, q).C != 0.0
+    q = np.full(robot.nq, 0.1)  # inside every safe range: no joint-limit cost
+    c0 = WeightedCostSum(limits[:2])
+    c0.use_backend(robot, backend)
+    inside = c0.value_and_gradient(robot, q)
+    assert inside[0] == 0.0 and not inside[1].any()
+    assert near >= 10 and beyond >= 20  # both branches of eqs. (33)-(35) exercised
+    # joint limits (psi = q): the gradient is the derivative of the cost
+    jl = WeightedCostSum(limits[:2])
+    jl.use_backend(robot, backend)
+    q = rng.uniform(-1.2, 1.2, robot.nq)
+    _, g = jl.value_and_gradient(robot, q)
+    h = 1e-7
+    fd = [
+        (jl.value(robot, q + h * e) - jl.value(robot, q - h * e)) / (2 * h)
+        for e in np.eye(robot.nq)
+    ]
+    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6)
+    with pytest.raises(ShapeError, match="q"):
+        fused.value_and_gradient(robot, np.zeros(robot.nq + 1))
+    with pytest.raises(UnknownNameError, match="backend"):
+        fused.use_backend(robot, "gpu")
+    fused.use_backend(robot, "python")
+    assert fused.value_and_gradient(robot, q)[0] == ref.value_and_gradient(robot, q)[0]
+
+
+@pytest.mark.parametrize("backend", ["vm", "c"])
+def test_fused_finger_distances_are_the_hqp_rows(exchange, rng, backend):
+    """The damper rows of :meth:`FingerCollision.rows` and the distances of
+    :meth:`FingerCollision.distance_rows` from the fused function equal Pinocchio's."""
+    from hqp_dex.constraints import FingerCollision
+    from hqp_dex.tasks.task import TaskContext
+
+    robot = exchange.robot
+    ref = FingerCollision(robot.finger_frames, d_s=0.8, margin=0.3)
+    fused = FingerCollision(robot.finger_frames, d_s=0.8, margin=0.3)
+    fused.use_backend(robot, backend)
+    rows_seen = 0
+    for _ in range(30):
+        q = rng.uniform(-1.2, 1.2, robot.nq)
+        robot.update(q)
+        ctx = TaskContext.build(
+            robot, q, exchange.initial.eta, exchange.system.fingers, (), np.zeros(2), np.eye(2)
+        )
+        a, b = fused.rows(ctx, 0.002), ref.rows(ctx, 0.002)
+        assert a.cost == pytest.approx(b.cost, rel=1e-12, abs=1e-12)
+        if b.rows is None:
+            assert a.rows is None
+            continue
+        rows_seen += 1
+        assert a.rows is not None and a.rows.keys == b.rows.keys
+        np.testing.assert_allclose(a.rows.C, b.rows.C, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.rows.lower, b.rows.lower, rtol=1e-12, atol=1e-9)
+        for within in (0.6, 0.8):
+            da, Da = fused.distance_rows(robot, within, inclusive=True)
+            db, Db = ref.distance_rows(robot, within, inclusive=True)
+            np.testing.assert_allclose(da, db, rtol=0, atol=1e-13)
+            np.testing.assert_allclose(Da, Db, rtol=0, atol=1e-12)
+    assert rows_seen >= 10

@@ -11,20 +11,35 @@ with ``d d_ii' / d q = (p_i - p_i')^T (J_P,i - J_P,i') / d_ii'``.
 In a hierarchy of QPs each couple closer than ``d_s + margin`` gets the damper row
 ``d + T d_dot >= d_s``, ``d_dot >= gain (d_s - d) / T`` (:meth:`FingerCollision.rows`): the same
 distances and gradients (one computation, :meth:`FingerCollision.distance_rows`).
+
+:meth:`FingerCollision.use_backend` makes the distances and gradients of every couple one fused
+function of ``q`` (the compiled loop), and :meth:`FingerCollision.cost_expression` gives
+``C_CA`` to the fused ``C_Sigma`` of :meth:`~hqp_dex.constraints.WeightedCostSum.use_backend`.
 """
 
 from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hqp_dex.constraints.cost import CostValue, Limit, check_gain, check_nonnegative
+from hqp_dex.constraints.cost import (
+    CostExpression,
+    CostValue,
+    Limit,
+    check_gain,
+    check_nonnegative,
+)
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.rows import Inequality, LimitRows
 from hqp_dex.tasks.task import TaskContext
+
+if TYPE_CHECKING:
+    from hqp_dex.robots.symbolic import SymbolicKinematics
+    from hqp_dex.symbolic import BufferedFunction
 
 FloatArray = NDArray[np.float64]
 
@@ -72,6 +87,71 @@ class FingerCollision(Limit):
         self.d_s, self.k = float(d_s), float(k)
         self.damper_gain = check_gain("finger collision: damper_gain", damper_gain)
         self.margin = check_nonnegative("finger collision: margin", margin)
+        self._fused: BufferedFunction | None = None
+        self._fused_model: object = None
+
+    def _pair_expressions(self, kin: SymbolicKinematics) -> tuple[list[Any], list[Any]]:
+        """Distances ``d_ii'`` and rows ``(p_i - p_i')^T (J_P,i - J_P,i') / d_ii'`` of every
+        couple, as expressions of ``kin.q``."""
+        import casadi as ca
+
+        d = kin.robot.space.dim_p if kin.robot is not None else 3
+        pts = [kin.placement(f)[0] for f in self.frames]
+        jac = [kin.jacobian(f)[:d, :] for f in self.frames]
+        dist, rows = [], []
+        for a, b in self.pairs:
+            r = pts[a] - pts[b]
+            n = ca.norm_2(r)
+            dist.append(n)
+            rows.append(ca.mtimes(r.T, jac[a] - jac[b]) / ca.fmax(n, 1e-12))
+        return dist, rows
+
+    def use_backend(self, robot: RobotModel, backend: str) -> None:
+        """Evaluate the distances and gradients of every couple as one fused function of ``q``
+        by ``backend`` (``"vm"``, ``"c"``; ``"python"``: Pinocchio, the reference), for every
+        robot with ``robot``'s Pinocchio model.
+
+        Raises:
+            UnknownNameError: an unknown backend.
+            CompileError: ``"c"`` without a working C compiler.
+        """
+        import casadi as ca
+
+        from hqp_dex.codegen.backend import buffered, check_backend
+        from hqp_dex.robots.symbolic import SymbolicKinematics
+        from hqp_dex.symbolic import c_identifier, dense_function
+
+        check_backend(backend)
+        if backend == "python":
+            self._fused, self._fused_model = None, None
+            return
+        kin = SymbolicKinematics(robot, self.frames)
+        dist, rows = self._pair_expressions(kin)
+        f = dense_function(
+            f"finger_distances_{c_identifier(robot.name)}_{c_identifier(self.name)}",
+            [kin.q],
+            [ca.vertcat(*dist), ca.vertcat(*rows)],
+            ["q"],
+            ["d", "rows"],
+        )
+        self._fused = buffered(f, backend)  # type: ignore[arg-type]
+        self._fused.inputs[0][:] = np.nan
+        self._fused_model = robot.model
+
+    def cost_expression(self, kin: SymbolicKinematics) -> CostExpression:
+        """``C_CA`` of eqs. (34)-(35) with ``psi`` the distances of all couples (those farther
+        than ``d_s`` masked out), as expressions of ``kin.q``."""
+        import casadi as ca
+
+        dist, rows = self._pair_expressions(kin)
+        C = ca.SX(0.0)
+        g, D = [], []
+        for n, row in zip(dist, rows, strict=True):
+            near = n <= self.d_s
+            C += ca.if_else(near, self.k * (self.d_s - n) / (n * n), 0.0)
+            g.append(ca.if_else(near, self.k * (n - 2.0 * self.d_s) / (n * n * n), 0.0))
+            D.append(ca.if_else(near, row, ca.SX.zeros(row.shape)))
+        return CostExpression(C, ca.vertcat(*g), ca.vertcat(*D))
 
     def evaluate(self, robot: RobotModel, q: FloatArray) -> CostValue:
         dist, rows = self.distance_rows(robot, self.d_s, inclusive=True)
@@ -95,6 +175,18 @@ class FingerCollision(Limit):
         self, robot: RobotModel, within: float, inclusive: bool
     ) -> tuple[list[tuple[int, int]], FloatArray, FloatArray]:
         """The couples closer than ``within``, their distances and gradients."""
+        fused = self._fused
+        if fused is not None and self._fused_model is robot.model:
+            q = robot.updated_q
+            if not np.array_equal(q, fused.inputs[0]):
+                fused.inputs[0][:] = q
+                fused.eval()
+            all_d, all_rows = fused.outputs
+            keep = all_d <= within if inclusive else all_d < within
+            if not keep.any():
+                return [], np.zeros(0), np.zeros((0, robot.nq))
+            idx = np.flatnonzero(keep)
+            return [self.pairs[k] for k in idx], all_d[idx], all_rows[idx]
         d = robot.space.dim_p
         pts = [robot.frame_pose(f)[0] for f in self.frames]
         near, dist, rows = [], [], []

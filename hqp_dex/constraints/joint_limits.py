@@ -20,15 +20,19 @@ joints' columns, :meth:`JointLimits.rows`).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hqp_dex.constraints.cost import CostValue, Limit, check_gain
+from hqp_dex.constraints.cost import CostExpression, CostValue, Limit, check_gain
 from hqp_dex.exceptions import ModelError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.rows import Bounds, LimitRows
 from hqp_dex.tasks.task import TaskContext
+
+if TYPE_CHECKING:
+    from hqp_dex.robots.symbolic import SymbolicKinematics
 
 FloatArray = NDArray[np.float64]
 
@@ -100,6 +104,26 @@ class JointLimits(Limit):
         else:
             grad[self.joints] = dc
         return CostValue(float(c.sum()), q.copy(), np.eye(nq), grad)
+
+    def cost_expression(self, kin: SymbolicKinematics) -> CostExpression:
+        """``C_JL`` of eq. (33) and ``dC_JL/dq`` as expressions of ``kin.q`` (``psi = q``)."""
+        import casadi as ca
+
+        nq = kin.nq
+        joints = range(nq) if self.joints is None else self.joints.tolist()
+        lo = np.broadcast_to(self.lower, (len(joints),))
+        hi = np.broadcast_to(self.upper, (len(joints),))
+        C = ca.SX(0.0)
+        grad = ca.SX.zeros(nq)
+        for k, j in enumerate(joints):
+            qj = kin.q[j]
+            below, above = qj <= float(lo[k]), qj > float(hi[k])
+            dev = ca.if_else(below, qj - float(lo[k]), ca.if_else(above, qj - float(hi[k]), 0.0))
+            outside = ca.logic_or(below, above)
+            e = ca.exp(self.delta * dev * dev)
+            C += ca.if_else(outside, self.k_j * e - 1.0, 0.0)
+            grad[j] += ca.if_else(outside, 2.0 * self.k_j * self.delta * dev * e, 0.0)
+        return CostExpression(C, grad)
 
     def rows(self, ctx: TaskContext, period: float) -> LimitRows:
         """Bounds of the joints' velocities: the damper of the safe range; the cost ``C_JL``

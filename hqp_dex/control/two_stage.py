@@ -43,6 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
+from hqp_dex.constraints.cost import WeightedCostSum
 from hqp_dex.contact import ExtendedFinger, GraspKinematics, GraspState
 from hqp_dex.control.clik import ClosedLoopIK
 from hqp_dex.control.force_planner import plan_holding_forces
@@ -352,8 +353,12 @@ class TwoStageController:
         """Evaluate the fused parts of the tick by ``backend``: ``"python"`` (Pinocchio, the
         reference), ``"vm"`` or ``"c"``: the second stage (eq. 16) as one function
         (:meth:`ParallelForcePosition.use_backend`) and the closure matrices of eq. (14) as one
-        function per grasp system (:meth:`GraspSystem.use_backend`, through the VM). The rest
-        of the first stage (tasks, supervisor, resolution) stays in Python.
+        function per grasp system (:meth:`GraspSystem.use_backend`, through the VM); of the
+        first stage, the tasks and limits that have a fused form (the manipulability of
+        eq. 29, the finger distances of eqs. 34-35) and the supervisor's ``C_Sigma`` with its
+        gradient (eqs. 18-19, one function of ``q``,
+        :meth:`~hqp_dex.constraints.WeightedCostSum.use_backend`). The rest of the first
+        stage (the other tasks, the supervisor's layers, the resolution) stays in Python.
 
         Raises:
             UnknownNameError: an unknown backend.
@@ -366,6 +371,15 @@ class TwoStageController:
             for task in getattr(self.resolver, "tasks", ()):
                 if hasattr(task, "use_backend"):
                     task.use_backend(self.robot, backend)
+            cost = getattr(self.resolver, "cost", None)
+            limits = getattr(self.resolver, "limits", None)
+            if limits is None:
+                limits = cost.limits if isinstance(cost, WeightedCostSum) else ()
+            for lim in limits:
+                if hasattr(lim, "use_backend"):
+                    lim.use_backend(self.robot, backend)
+            if isinstance(cost, WeightedCostSum):
+                cost.use_backend(self.robot, backend)
             self._w_fused = (
                 []
                 if backend == "python"
