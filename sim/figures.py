@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.sim.record import RunRecord
+from hqp_dex.sim.render import FigureSpec, generic_figures, render_figures
 from hqp_dex.surfaces.surface import Surface
 
 FloatArray = NDArray[np.float64]
@@ -154,25 +155,13 @@ def save_figures(
     robot: RobotModel,
     surface: Surface,
     directory: str | Path,
-    extra: Sequence[tuple[str, plt.Figure]] = (),
+    extra: Sequence[FigureSpec] = (),
+    *,
+    workers: int | None = None,
 ) -> list[Path]:
-    """Write the generic figures of a run, ``snapshots.png``, ``pose_errors.png``,
-    ``force_errors.png`` and, for runs with secondary tasks, ``task_stack.png``, then the
-    scenario's ``extra`` figures (file name, figure); their paths."""
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    out = []
-    figures = [
-        ("snapshots.png", plot_snapshots(record, robot, surface)),
-        ("pose_errors.png", plot_pose_errors(record)),
-        ("force_errors.png", plot_force_errors(record)),
-    ]
-    if "task_names" in record:
-        figures.append(("task_stack.png", plot_task_stack(record)))
-    figures += list(extra)
-    for name, fig in figures:
-        path = d / name
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        out.append(path)
-    return out
+    """Write the generic figures of a run (:func:`~hqp_dex.sim.render.generic_figures`), then
+    the scenario's ``extra`` ones, by :func:`~hqp_dex.sim.render.render_figures` (in parallel worker
+    processes where the platform forks); their paths."""
+    return render_figures(
+        [*generic_figures(record, robot, surface), *extra], directory, workers=workers
+    )

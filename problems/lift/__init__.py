@@ -66,10 +66,11 @@ class LiftScenario(LiftSystem, GraspScenario):
         return _summary.verdict(self, record)
 
     def figures(self, record: RunRecord, directory: Path) -> list[Path]:
-        from hqp_dex.sim.figures import save_figures  # matplotlib: only here
+        from hqp_dex.sim.render import generic_figures, render_figures
 
-        extra = [("lift.png", _summary.plot_lift(self, record))]
-        return save_figures(record, self.robot, self.surface, directory, extra)
+        specs = generic_figures(record, self.robot, self.surface)
+        specs.append(("lift.png", "hqp_dex.problems.lift.summary:plot_lift", (self, record)))
+        return render_figures(specs, directory)  # matplotlib: only where they are drawn
 
     def describe(self) -> str:
         v = self.data.values
