@@ -236,3 +236,30 @@ def test_complete_law_is_eq_17_with_unit_gains_and_no_constraint(rng):
         ]
         _, contrib_h, _ = complete_law(J0, main, half, np.zeros(n), 0.0)
         np.testing.assert_allclose(contrib_h[1], 0.5 * contrib[1], atol=1e-12)
+
+
+def test_projections_on_vectors_are_the_projector_matrices(rng):
+    """``project`` and ``weighted_pinv_apply`` equal ``null_projector(J) @ v`` and
+    ``weighted_pinv(J) @ x`` in each branch: one row, full row rank (Cholesky), rank
+    deficient (SVD), a zero row, an empty ``J``; weighted and unweighted."""
+    from hqp_dex.control.redundancy import (
+        null_projector,
+        project,
+        weighted_pinv,
+        weighted_pinv_apply,
+    )
+
+    n = 9
+    w = rng.uniform(0.1, 10.0, n)
+    full = rng.normal(size=(4, n))
+    deficient = np.vstack([full[:2], full[0] + 2.0 * full[1]])
+    cases = [rng.normal(size=(1, n)), full, deficient, np.zeros((1, n)), np.zeros((0, n))]
+    for J in cases:
+        for w_inv in (None, w):
+            v, x = rng.normal(size=n), rng.normal(size=J.shape[0])
+            np.testing.assert_allclose(
+                project(J, v, w_inv), null_projector(J, n, w_inv) @ v, rtol=0, atol=1e-12
+            )
+            np.testing.assert_allclose(
+                weighted_pinv_apply(J, x, w_inv), weighted_pinv(J, w_inv) @ x, rtol=0, atol=1e-12
+            )

@@ -21,6 +21,10 @@ active joints follow to keep the grasp closed; unweighted, most of it would be p
 
 A task's projected command ``N(J^A_h) J_h^+ K_h e_h`` may be bounded in norm (``Task.max_rate``):
 a far goal then moves the joints at a bounded rate, the direction unchanged.
+
+The law applies the projectors to vectors, ``N(J) v = v - J^+ (J v)`` (:func:`project`), by one
+Cholesky factorisation of ``J W^-1 J^T`` each: ``O(r^2 n)`` instead of forming the ``n x n``
+projector (:func:`null_projector`, kept for callers that need the matrix).
 """
 
 from __future__ import annotations
@@ -30,15 +34,26 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from hqp_dex.hqp.laws import pinv
 from hqp_dex.tasks.task import Task, TaskValue
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["StackTerm", "complete_law", "null_projector", "task_command", "weighted_pinv"]
+__all__ = [
+    "StackTerm",
+    "complete_law",
+    "null_projector",
+    "project",
+    "task_command",
+    "weighted_pinv",
+    "weighted_pinv_apply",
+]
 
 RANK_TOL = 1e-9
+
+_potrf, _potrs = lapack.dpotrf, lapack.dpotrs
 
 
 def weighted_pinv(J: FloatArray, w_inv: FloatArray | None = None) -> FloatArray:
@@ -47,6 +62,8 @@ def weighted_pinv(J: FloatArray, w_inv: FloatArray | None = None) -> FloatArray:
 
     A well-conditioned ``J W^-1 J^T`` (full row rank) is inverted by a Cholesky solve; a
     rank-deficient or ill-conditioned one by the truncated SVD."""
+    if J.shape[0] == 0:
+        return np.zeros((J.shape[1], 0))
     JW = J if w_inv is None else J * w_inv
     A = JW @ J.T
     scale = float(np.trace(A)) if A.size else 0.0
@@ -66,6 +83,36 @@ def weighted_pinv(J: FloatArray, w_inv: FloatArray | None = None) -> FloatArray:
         return pinv(J, tol)
     s = np.sqrt(w_inv)
     return s[:, None] * pinv(J * s, tol)
+
+
+def weighted_pinv_apply(
+    J: FloatArray, x: FloatArray, w_inv: FloatArray | None = None
+) -> FloatArray:
+    """``J^+ x`` with the pseudo-inverse of :func:`weighted_pinv` (the same branches and
+    tolerances), ``(n,)`` for ``x`` ``(m,)``, without forming ``J^+``."""
+    if J.shape[0] == 0:
+        return np.zeros(J.shape[1])
+    JW = J if w_inv is None else J * w_inv
+    A = JW @ J.T
+    scale = float(np.trace(A)) if A.size else 0.0
+    if A.shape[0] == 1:
+        a = float(A[0, 0])
+        if a > (RANK_TOL**2) * max(scale, 1e-300) and a > 0.0:
+            return JW[0] * (float(x[0]) / a)
+        return np.zeros(J.shape[1])
+    L, info = _potrf(A, lower=1, clean=1)
+    if info == 0 and float(np.min(np.abs(np.diag(L)))) ** 2 > 1e-12 * max(scale, 1e-300):
+        y, _ = _potrs(L, x, lower=1)
+        return JW.T @ y
+    return weighted_pinv(J, w_inv) @ x
+
+
+def project(J: FloatArray, v: FloatArray, w_inv: FloatArray | None = None) -> FloatArray:
+    """``N(J) v = v - J^+ J v`` with the (weighted) pseudo-inverse, ``(n,)``; ``v`` for an
+    empty ``J``."""
+    if J.shape[0] == 0:
+        return v.copy()
+    return v - weighted_pinv_apply(J, J @ v, w_inv)
 
 
 def null_projector(J: FloatArray, n: int, w_inv: FloatArray | None = None) -> FloatArray:
@@ -96,7 +143,7 @@ class StackTerm:
 
 def task_command(term: StackTerm, w_inv: FloatArray | None = None) -> FloatArray:
     """``J_h^+ K_h e_h`` (weighted pseudo-inverse), ``(n,)``."""
-    return weighted_pinv(term.value.J, w_inv) @ (term.task.gain * term.task.error(term.value))
+    return weighted_pinv_apply(term.value.J, term.task.gain * term.task.error(term.value), w_inv)
 
 
 def _bounded(v: FloatArray, limit: float | None) -> FloatArray:
@@ -115,7 +162,9 @@ def complete_law(
     k_grad: float,
     w_inv: FloatArray | None = None,
     grad_max_rate: float | None = None,
-) -> tuple[FloatArray, list[FloatArray], FloatArray]:
+    *,
+    projector: bool = True,
+) -> tuple[FloatArray, list[FloatArray], FloatArray | None]:
     """The first-stage velocity of section 4.2.
 
     Args:
@@ -131,10 +180,11 @@ def complete_law(
             bounds a task's term: the gradients of eqs. (33)-(35) grow without bound (the
             collision cost as ``1 / d^3``), and unbounded the term commands whatever velocity
             they reach.
+        projector: Also return the last projector as a matrix (``False``: ``None``, cheaper).
 
     Returns:
         ``q~_dot`` ``(n,)``, each task's contribution ``rho_h N(J^A_h) J_h^+ K_h e_h``, and the
-        last null-space projector ``N(J^A_{m+1})``.
+        last null-space projector ``N(J^A_{m+1})`` ``(n, n)`` (``None`` unless ``projector``).
     """
     n = main.shape[0]
     qdot = main.copy()
@@ -150,14 +200,13 @@ def complete_law(
             contributions.append(np.zeros(n))
         else:
             JA = np.vstack(rows) if rows else np.zeros((0, n))
-            projected = null_projector(JA, n, w_inv) @ task_command(term, w_inv)
+            projected = project(JA, task_command(term, w_inv), w_inv)
             c = term.rho * _bounded(projected, term.task.max_rate)
             qdot += c
             contributions.append(c)
         if term.in_stack:
             rows.append(term.value.J)
     JA = np.vstack(rows) if rows else np.zeros((0, n))
-    N_last = null_projector(JA, n, w_inv)
-    if k_grad:
-        qdot -= _bounded(k_grad * (N_last @ grad_C), grad_max_rate)
-    return qdot, contributions, N_last
+    if k_grad and np.any(grad_C):
+        qdot -= _bounded(k_grad * project(JA, grad_C, w_inv), grad_max_rate)
+    return qdot, contributions, null_projector(JA, n, w_inv) if projector else None

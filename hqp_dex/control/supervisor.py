@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hqp_dex.constraints.cost import Limit, WeightedCostSum
-from hqp_dex.control.redundancy import StackTerm, complete_law, null_projector, weighted_pinv
+from hqp_dex.control.redundancy import StackTerm, complete_law, project, weighted_pinv_apply
 from hqp_dex.control.resolver import MainTask, ResolverTick, TaskEvent, unique_tasks
 from hqp_dex.exceptions import ModelError
 from hqp_dex.robots.robot import RobotModel
@@ -198,7 +198,14 @@ class Supervisor:
                 if v is not None
             ]
             qdot, contrib, _ = complete_law(
-                J_main, main_velocity, terms, grad, cfg.k_grad, w_inv, cfg.gradient_max_rate
+                J_main,
+                main_velocity,
+                terms,
+                grad,
+                cfg.k_grad,
+                w_inv,
+                cfg.gradient_max_rate,
+                projector=False,
             )
             fading = sum(
                 (c for c, tm in zip(contrib, terms, strict=True) if not tm.in_stack), np.zeros(n)
@@ -215,8 +222,9 @@ class Supervisor:
             P = {}
             for term in terms:
                 if term.in_stack:
-                    N_h = null_projector(term.value.J, n, w_inv)
-                    P[term.task.name] = float(np.linalg.norm(N_h @ -grad_hat))
+                    P[term.task.name] = float(
+                        np.linalg.norm(project(term.value.J, -grad_hat, w_inv))
+                    )
             if P:
                 name = min(P, key=P.__getitem__)
                 k = next(i for i, tk in enumerate(self.tasks) if tk.name == name)
@@ -239,7 +247,7 @@ class Supervisor:
             v = values[k]
             if s.in_stack or not s.by_supervisor or v is None or t - s.t_event < cfg.min_dwell:
                 continue
-            step = weighted_pinv(v.J, w_inv) @ task.error(v)
+            step = weighted_pinv_apply(v.J, task.error(v), w_inv)
             C_h = self.cost.value(self._pred, ctx.q + step[:nq])
             if C_h <= cfg.C_under:
                 s.by_supervisor = False
