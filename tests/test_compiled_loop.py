@@ -454,3 +454,43 @@ def test_fused_finger_distances_are_the_hqp_rows(exchange, rng, backend):
             np.testing.assert_allclose(da, db, rtol=0, atol=1e-13)
             np.testing.assert_allclose(Da, Db, rtol=0, atol=1e-12)
     assert rows_seen >= 10
+
+
+@pytest.mark.parametrize("backend", ["vm", "c"])
+def test_fused_palm_distance_is_eq32(exchange, rng, backend):
+    """``F`` and ``dF/dq~`` of the fused palm distance equal the Pinocchio evaluation at
+    perturbed references and object poses, inside and outside ``S``: the value, the
+    Jacobian of eq. (32) and the hard row of the HQP stage."""
+    from hqp_dex.tasks import PalmDistance
+    from hqp_dex.tasks.task import TaskContext
+
+    robot = exchange.robot
+    ref = PalmDistance("palm_right", (0.9, 0.6))
+    fused = PalmDistance("palm_right", (0.9, 0.6))
+    fused.use_backend(robot, backend)
+    inside = 0
+    for _ in range(20):
+        q = exchange.grasp.q + rng.normal(scale=0.3, size=robot.nq)
+        robot.update(q)
+        phi = rng.uniform(-1.0, 1.0)
+        R_o = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+        p_o = robot.frame_pose("palm_right")[0] + rng.normal(scale=0.6, size=2)
+        ctx = TaskContext.build(
+            robot, q, exchange.grasp.eta, exchange.fingers, (0, 1, 2, 3), p_o, R_o
+        )
+        a, b = fused.compute(ctx), ref.compute(ctx)
+        np.testing.assert_allclose(a.sigma, b.sigma, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.J, b.J, rtol=0, atol=1e-12)
+        Fa, ra = fused.implicit_row(ctx)
+        Fb, rb = ref.implicit_row(ctx)
+        assert Fa == pytest.approx(Fb, abs=1e-12)
+        np.testing.assert_allclose(ra, rb, rtol=0, atol=1e-12)
+        ha, hb = fused.rows(ctx, 0.002), ref.rows(ctx, 0.002)
+        assert (ha.inequality is None) == (hb.inequality is None)
+        if hb.inequality is not None:
+            np.testing.assert_allclose(ha.inequality.C, hb.inequality.C, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(ha.inequality.upper, hb.inequality.upper, atol=1e-9)
+        inside += b.sigma[0] > 0
+    assert 3 <= inside <= 17  # both sides of S exercised
+    with pytest.raises(ModelError, match="semi-axes"):
+        PalmDistance("palm_right", (0.9, 0.6, 0.5)).use_backend(robot, backend)

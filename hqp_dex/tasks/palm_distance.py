@@ -9,17 +9,26 @@ ellipse of semi-axes ``(a, b)`` centred on the object frame, ``F(p) = 1 - (x/a)^
 
 In a hierarchy of QPs the task is, by default, a hard row: the palm stays outside ``S``,
 ``F + T F_dot <= 0`` damped (``F_dot <= -gain F / T``), for a palm within ``margin`` of ``S``.
+
+:meth:`PalmDistance.use_backend` makes ``F`` and ``dF/dq`` one fused function of
+``(q, p_o, R_o)`` (the palm's placement from :class:`~hqp_dex.robots.SymbolicKinematics`), the
+compiled loop's form of the task.
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from hqp_dex.exceptions import ModelError
 from hqp_dex.rows import Inequality, TaskRows
 from hqp_dex.tasks.task import Task, TaskContext, TaskValue
+
+if TYPE_CHECKING:
+    from hqp_dex.robots.robot import RobotModel
+    from hqp_dex.symbolic import BufferedFunction
 
 __all__ = ["PalmDistance"]
 
@@ -64,6 +73,64 @@ class PalmDistance(Task):
             raise ModelError(f"palm distance: semi-axes should be positive but got {semi_axes}")
         self.palm = palm
         self.axes = np.asarray(semi_axes, dtype=np.float64)
+        self._fused: BufferedFunction | None = None
+        self._fused_model: object = None
+
+    def use_backend(self, robot: RobotModel, backend: str) -> None:
+        """Evaluate ``F`` and ``dF/dq`` by ``backend``: ``"python"`` (Pinocchio, the reference)
+        or one fused function of ``(q, p_o, R_o)`` (``"vm"``, ``"c"``) serving every robot with
+        ``robot``'s Pinocchio model.
+
+        Raises:
+            UnknownNameError: an unknown backend.
+            CompileError: ``"c"`` without a working C compiler.
+        """
+        import casadi as ca
+
+        from hqp_dex.codegen.backend import buffered, check_backend
+        from hqp_dex.robots.symbolic import SymbolicKinematics
+        from hqp_dex.symbolic import c_identifier, dense_function
+
+        check_backend(backend)
+        if backend == "python":
+            self._fused, self._fused_model = None, None
+            return
+        d = robot.space.dim_p
+        if self.axes.size != d:
+            raise ModelError(
+                f"palm distance: expected {d} semi-axes for a {robot.space.name} robot but got "
+                f"{self.axes.size}"
+            )
+        kin = SymbolicKinematics(robot, [self.palm])
+        p, _ = kin.placement(self.palm)
+        p_o, R_o = ca.SX.sym("p_o", d), ca.SX.sym("R_o", d, d)
+        sc = ca.mtimes(R_o.T, p - p_o) / ca.DM(self.axes)
+        F = 1.0 - ca.dot(sc, sc)
+        f = dense_function(
+            f"palm_distance_{c_identifier(robot.name)}_{c_identifier(self.palm)}",
+            [kin.q, p_o, R_o],
+            [F, ca.jacobian(F, kin.q)],
+            ["q", "p_o", "R_o"],
+            ["F", "dF_dq"],
+        )
+        self._fused = buffered(f, backend)  # type: ignore[arg-type]
+        self._fused.inputs[0][:] = np.nan
+        self._fused_model = robot.model
+
+    def _fused_at(self, ctx: TaskContext) -> tuple[float, np.ndarray] | None:
+        """``F`` and ``dF/dq`` ``(nq,)`` from the fused function at ``ctx`` (``None``: Python)."""
+        f = self._fused
+        if f is None or self._fused_model is not ctx.robot.model:
+            return None
+        q, p_o, R_o = f.inputs
+        if not (
+            np.array_equal(q, ctx.q)
+            and np.array_equal(p_o, ctx.p_o)
+            and np.array_equal(R_o, ctx.R_o)
+        ):
+            q[:], p_o[:], R_o[:] = ctx.q, ctx.p_o, ctx.R_o
+            f.eval()
+        return float(f.outputs[0][0]), f.outputs[1][0]
 
     def implicit(self, p: np.ndarray) -> tuple[float, np.ndarray]:
         """``F(p)`` and ``dF/dp`` (object frame)."""
@@ -81,6 +148,9 @@ class PalmDistance(Task):
 
     def value(self, ctx: TaskContext) -> float:
         """``F(p_c^o)`` at ``ctx`` (positive inside ``S``)."""
+        fused = self._fused_at(ctx)
+        if fused is not None:
+            return fused[0]
         return self.implicit(self._centroid(ctx))[0]
 
     def implicit_row(self, ctx: TaskContext) -> tuple[float, np.ndarray]:
@@ -88,8 +158,12 @@ class PalmDistance(Task):
         the row of the hard level of the HQP first stage (``F <= 0`` linearised,
         :mod:`hqp_dex.control.hqp_stage`)."""
         robot = ctx.robot
-        F, dF = self.implicit(self._centroid(ctx))
         J = np.zeros(ctx.n)
+        fused = self._fused_at(ctx)
+        if fused is not None:
+            J[: robot.nq] = fused[1]
+            return fused[0], J
+        F, dF = self.implicit(self._centroid(ctx))
         J[: robot.nq] = dF @ ctx.R_o.T @ robot.frame_jacobian(self.palm)[: robot.space.dim_p]
         return F, J
 
