@@ -81,7 +81,14 @@ def test_make_check_builds_the_libraries_and_matches_python(library):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert _largest_deviation(proc.stdout) <= CHECK_TOLERANCE
     assert (library / "libexchange.a").is_file() and (library / "libexchange.so").is_file()
-    for fn in ("exchange_grasp_kinematics", "exchange_eps_force", "exchange_eps_moment"):
+    for fn in (
+        "exchange_grasp_kinematics",
+        "exchange_eps_force",
+        "exchange_eps_moment",
+        "exchange_manipulability_f1",
+        "exchange_palm_distance_palm_right",
+        "exchange_constraint_cost",
+    ):
         assert any(ln.startswith(fn) and ln.endswith("ok") for ln in proc.stdout.splitlines())
 
 
@@ -161,3 +168,37 @@ def test_a_scenario_without_a_grasp_system_is_refused_naming_what_it_lacks(excha
     with pytest.raises(ScenarioError, match="'bare' has no system, surface"):
         require_grasp_scene(Bare())
     require_grasp_scene(exchange)  # the exchange has all three
+
+
+def test_the_exported_task_and_limit_functions_are_the_python_ones(library, exchange):
+    """The check data of the first stage's fused functions (computed through CasADi) against
+    the Python evaluation of the tasks and limits (Pinocchio and numpy): manipulability of
+    eq. (29), the palm distance of eq. (32) and C_Sigma of eq. (19) with its gradient."""
+    from hqp_dex.constraints.cost import CostValue
+    from hqp_dex.tasks.manipulability import manipulability
+
+    data = read_check_data(library / "check_data.txt")
+    robot = exchange.robot
+    ctrl = exchange.controllers()["projection"].build()
+    q = data["exchange_manipulability_f1"]["in"]["q"].ravel()
+    robot.update(q)
+    w, dw = manipulability(robot, "f1", gradient=True)
+    out = data["exchange_manipulability_f1"]["out"]
+    assert abs(out["w"].item() - w) <= 1e-12
+    np.testing.assert_allclose(out["dw"].ravel(), dw, rtol=0, atol=1e-11)
+    palm = next(t for t in ctrl.resolver.tasks if t.name == "palm_distance_palm_right")
+    d = data["exchange_palm_distance_palm_right"]
+    p_o, R_o = d["in"]["p_o"].ravel(), d["in"]["R_o"]
+    robot.update(d["in"]["q"].ravel())
+    p, _ = robot.frame_pose(palm.palm)
+    assert abs(d["out"]["F"].item() - palm.value_at(p, p_o, R_o)) <= 1e-12
+    cost = ctrl.resolver.cost
+    d = data["exchange_constraint_cost"]
+    q = d["in"]["q"].ravel()
+    C, grad = cost.value_and_gradient(robot, q)  # the Python costs (no backend chosen)
+    assert abs(d["out"]["C"].item() - C) <= 1e-12 * max(1.0, abs(C))
+    g = d["out"]["grad"].ravel().copy()
+    D, gpsi = d["out"]["dpsi_finger_collision"], d["out"]["grad_psi_finger_collision"].ravel()
+    k = next(i for i, lim in enumerate(cost.costs) if lim.name == "finger_collision")
+    g += cost.weights[k] * CostValue(0.0, gpsi, D, gpsi).gradient()
+    np.testing.assert_allclose(g, grad, rtol=0, atol=1e-11 * max(1.0, np.abs(grad).max()))

@@ -103,6 +103,7 @@ def library_functions(
     *,
     second_stage: Any = None,
     plant: Any = None,
+    limits: Any = (),
 ) -> list[LibraryFunction]:
     """The functions the C library of a grasp scenario exports.
 
@@ -110,11 +111,15 @@ def library_functions(
         scene: A built grasp scenario (:class:`~hqp_dex.scenario.GraspScene`: ``robot``,
             ``system``, ``surface``).
         prefix: The C prefix of every symbol (a valid identifier).
-        tasks: The controllers' tasks; those with a symbolic ``function`` are exported.
+        tasks: The controllers' tasks; those with a symbolic form
+            (:meth:`~hqp_dex.tasks.Task.symbolic`) are exported.
         second_stage: The controller's :class:`~hqp_dex.control.ParallelForcePosition`
             (its gains are constants of the generated code), or ``None``.
         plant: The scenario's :class:`~hqp_dex.sim.Plant` (its robot and surface are
             constants, the physical parameters an input), or ``None``.
+        limits: The controller's limits (or their
+            :class:`~hqp_dex.constraints.WeightedCostSum`): their cost and gradient are
+            exported as one function, ``<prefix>_constraint_cost``.
 
     Raises:
         ScenarioError: a scenario that is not a grasp scenario.
@@ -189,19 +194,63 @@ def library_functions(
         )
     )
     seen: set[str] = set()
+    robot_id = f"{c_identifier(scene.robot.name)}_"  # the prefix names the library already
     for task in tasks:
-        fn = getattr(task, "function", None)
+        fn = task.symbolic(scene.robot) if hasattr(task, "symbolic") else None
         if not isinstance(fn, ca.Function) or fn.name() in seen:
             continue
         seen.add(fn.name())
         doc = (type(task).__doc__ or "").strip().splitlines()
+        names_out = [fn.name_out(i) for i in range(fn.n_out())]
+        units = {
+            "zeta": "rad",
+            "q": "rad",
+            "p_o": "m",
+            "R_o": "-",
+            "eps": "-",
+            "grad": "per rad",
+            "w": "-",
+            "dw": "per rad",
+            "F": "-",
+            "dF_dq": "per rad",
+        }
         out.append(
             LibraryFunction(
-                _renamed(fn, f"{prefix}_{c_identifier(fn.name())}"),
-                f"The task {task.name!r}: {doc[0] if doc else type(task).__name__} Outputs the "
-                "residual and its gradient with respect to the contact points.",
-                units={fn.name_in(0): "rad", "eps": "-", "grad": "per rad"},
-                notes={fn.name_in(0): "the chart coordinates of the fingers, stacked"},
+                _renamed(fn, f"{prefix}_{c_identifier(fn.name()).replace(robot_id, '')}"),
+                f"The task {task.name!r}: {doc[0] if doc else type(task).__name__} Outputs "
+                f"{', '.join(names_out)}: the quantity the task is built on and its gradient.",
+                units={k: v for k, v in units.items() if k in (*names_out, *fn.name_in())},
+                notes={"zeta": "the chart coordinates of the fingers, stacked"}
+                if "zeta" in fn.name_in()
+                else {"p_o": "the object pose the task is evaluated at (the desired one)"}
+                if "p_o" in fn.name_in()
+                else {},
+            )
+        )
+    if limits:
+        from hqp_dex.constraints.cost import WeightedCostSum
+
+        total = limits if isinstance(limits, WeightedCostSum) else WeightedCostSum(limits)
+        fn = total.function(scene.robot)
+        units = {"q": "rad", "C": "-", "grad": "per rad"}
+        notes = {}
+        for i in range(2, fn.n_out()):
+            nm = fn.name_out(i)
+            units[nm] = "psi per rad" if nm.startswith("dpsi_") else "per unit of psi"
+            notes[nm] = (
+                "rows of the entries that do not contribute are 0"
+                if nm.startswith("dpsi_")
+                else "0 for the entries that do not contribute"
+            )
+        out.append(
+            LibraryFunction(
+                _renamed(fn, f"{prefix}_constraint_cost"),
+                "The constraints' cost C_Sigma = sum gamma C of eq. (19) (joint limits of "
+                "eq. 33, finger distances of eqs. 34-35, with their weights) and its gradient "
+                "(eq. 18): grad holds the terms whose parametrisation is q itself; add "
+                "gamma pinv(dpsi) grad_psi of each other limit where its grad_psi is not 0.",
+                units=units,
+                notes=notes,
             )
         )
     if second_stage is not None:
@@ -316,8 +365,8 @@ def record_tick(
 
     Returns:
         The state, and the parts :func:`library_functions` generates code from as its
-        keyword arguments: the controller's ``tasks``, its ``second_stage`` and the
-        ``plant``.
+        keyword arguments: the controller's ``tasks`` and ``limits``, its ``second_stage`` and
+        the ``plant``.
 
     Raises:
         InvalidArgumentError: a time shorter than one step.
@@ -369,6 +418,10 @@ def record_tick(
         "params": step_parameters(plant),
     }
     tasks = list(getattr(ctrl.resolver, "tasks", ()))
+    cost = getattr(ctrl.resolver, "cost", None)
+    limits: Sequence[Any] = tuple(
+        getattr(ctrl.resolver, "limits", None) or getattr(cost, "limits", None) or ()
+    )
     state = TickState(
         scenario=scene.name,
         controller=name,
@@ -381,7 +434,8 @@ def record_tick(
         second_stage=second_in,
         plant_step=plant_in,
     )
-    return state, {"tasks": tasks, "second_stage": second, "plant": plant}
+    parts = {"tasks": tasks, "limits": tuple(limits), "second_stage": second, "plant": plant}
+    return state, parts
 
 
 def tick_inputs(
@@ -407,11 +461,15 @@ def tick_inputs(
         f = lf.function
         names = [f.name_in(i) for i in range(f.n_in())]
         by_name = {
-            "q": state.q_ref if lf.name.endswith("_grasp_kinematics") else state.q,
+            "q": state.q_ref
+            if lf.role == "controller" and not lf.name.endswith("_robot_kinematics")
+            else state.q,
             "eta": state.eta,
             "delta_l": state.delta_l,
             "xi0": state.eta[0, : sp.dim_xi],
             "p": p_local,
+            "p_o": p_o,
+            "R_o": R_o,
         }
         if lf.name.endswith("_second_stage") and state.second_stage is not None:
             by_name = dict(state.second_stage)

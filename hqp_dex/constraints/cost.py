@@ -202,6 +202,14 @@ class WeightedCostSum:
         self._fused = None if backend == "python" else _FusedCost(self, robot, backend)
         self.backend = backend
 
+    def function(self, robot: RobotModel) -> Any:
+        """The fused function of :meth:`use_backend`: input ``q`` [rad]; outputs ``C`` (the
+        weighted sum of the costs with a :meth:`Limit.cost_expression`), ``grad`` (the
+        weighted gradients of those with ``psi = q``), then ``dpsi_<limit>`` and
+        ``grad_psi_<limit>`` of each of the others, whose gradient is
+        ``gamma (d psi / d q)^+ grad_psi C`` (eq. 18)."""
+        return _cost_function(self, robot)[0]
+
     def value(self, robot: RobotModel, q: FloatArray) -> float:
         """``C_Sigma(q)``; updates ``robot`` at ``q`` (with a fused function, only when a cost
         is evaluated in Python)."""
@@ -228,39 +236,47 @@ class WeightedCostSum:
         return total, grad
 
 
+def _cost_function(total: WeightedCostSum, robot: RobotModel) -> tuple[Any, list[Any]]:
+    """The function of :meth:`WeightedCostSum.function`, and the list of ``(gamma, index of
+    d psi / d q)`` of its projected costs and ``(gamma, limit)`` of those left to Python."""
+    import casadi as ca
+
+    from hqp_dex.robots.symbolic import SymbolicKinematics
+    from hqp_dex.symbolic import c_identifier, dense_function
+
+    kin = SymbolicKinematics(robot)
+    C = ca.SX(0.0)
+    g = ca.SX.zeros(robot.nq)
+    outs: list[Any] = []
+    names = ["C", "grad"]
+    projected: list[tuple[float, int]] = []
+    python: list[tuple[float, Limit]] = []
+    for lim, w in zip(total.costs, total.weights, strict=True):
+        e = lim.cost_expression(kin)
+        if e is None:
+            python.append((float(w), lim))
+            continue
+        C += float(w) * e.C
+        if e.dpsi_dq is None:
+            g += float(w) * e.grad_psi
+        else:
+            projected.append((float(w), 2 + len(outs)))
+            outs += [e.dpsi_dq, e.grad_psi]
+            names += [f"dpsi_{c_identifier(lim.name)}", f"grad_psi_{c_identifier(lim.name)}"]
+    f = dense_function(f"cost_sum_{c_identifier(robot.name)}", [kin.q], [C, g, *outs], ["q"], names)
+    return f, [projected, python]
+
+
 class _FusedCost:
-    """The costs of a :class:`WeightedCostSum` with a symbolic form as one function of ``q``:
-    outputs ``C`` (their weighted sum), ``g`` (the weighted gradients of those with
-    ``psi = q``), then ``(d psi / d q, grad_psi C)`` of each of the others."""
+    """The costs of a :class:`WeightedCostSum` with a symbolic form as one function of ``q``
+    (:meth:`WeightedCostSum.function`), the others evaluated in Python."""
 
     def __init__(self, total: WeightedCostSum, robot: RobotModel, backend: str) -> None:
-        import casadi as ca
-
         from hqp_dex.codegen.backend import buffered
-        from hqp_dex.robots.symbolic import SymbolicKinematics
-        from hqp_dex.symbolic import c_identifier, dense_function
 
-        kin = SymbolicKinematics(robot)
-        C = ca.SX(0.0)
-        g = ca.SX.zeros(robot.nq)
-        outs: list[Any] = []
-        self.projected: list[tuple[float, int]] = []  # (gamma, index of d psi / d q)
-        self.python: list[tuple[float, Limit]] = []
-        for lim, w in zip(total.costs, total.weights, strict=True):
-            e = lim.cost_expression(kin)
-            if e is None:
-                self.python.append((float(w), lim))
-                continue
-            C += float(w) * e.C
-            if e.dpsi_dq is None:
-                g += float(w) * e.grad_psi
-            else:
-                self.projected.append((float(w), 2 + len(outs)))
-                outs += [e.dpsi_dq, e.grad_psi]
-        names = ["C", "grad"] + [f"out{k}" for k in range(len(outs))]
-        f = dense_function(
-            f"cost_sum_{c_identifier(robot.name)}", [kin.q], [C, g, *outs], ["q"], names
-        )
+        f, (projected, python) = _cost_function(total, robot)
+        self.projected: list[tuple[float, int]] = projected
+        self.python: list[tuple[float, Limit]] = python
         self.model = robot.model
         self.nq = robot.nq
         self._f: BufferedFunction = buffered(f, backend)  # type: ignore[arg-type]

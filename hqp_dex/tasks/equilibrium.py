@@ -50,6 +50,10 @@ class _EquilibriumResidual(Task):
         self.function = fn
         self._buf = BufferedFunction(fn)
 
+    def symbolic(self, robot: object) -> ca.Function:
+        """``(eps, d eps / d zeta)`` of the contact points ``zeta`` (:attr:`function`)."""
+        return self.function
+
     def applicable(self, ctx: TaskContext) -> bool:
         """Every finger in the grasp with a settled contact, and at least one contact point
         free to slide."""

@@ -37,7 +37,13 @@ from hqp_dex.tasks.task import Task, TaskContext, TaskValue
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FusedManipulability", "Manipulability", "fused_manipulability", "manipulability"]
+__all__ = [
+    "FusedManipulability",
+    "Manipulability",
+    "fused_manipulability",
+    "manipulability",
+    "manipulability_function",
+]
 
 
 def manipulability(
@@ -56,6 +62,18 @@ def manipulability(
     return w, w * np.einsum("ab,abk->k", A, H)
 
 
+def manipulability_function(robot: RobotModel, frame: str) -> ca.Function:
+    """``w`` of eq. (29) and ``dw/dq`` ``(nq,)`` of ``frame`` as one CasADi function of ``q``
+    (inputs ``q``; outputs ``w``, ``dw``)."""
+    from hqp_dex.robots.symbolic import SymbolicKinematics
+
+    kin = SymbolicKinematics(robot, [frame])
+    J = kin.jacobian(frame)
+    w = ca.sqrt(ca.fmax(ca.det(ca.mtimes(J, J.T)), 0.0))
+    name = f"manipulability_{c_identifier(robot.name)}_{c_identifier(frame)}"
+    return dense_function(name, [kin.q], [w, ca.gradient(w, kin.q)], ["q"], ["w", "dw"])
+
+
 class FusedManipulability:
     """``w`` (eq. 29) and ``dw/dq`` ``(nq,)`` of one frame as one fused function, evaluated at
     the robot's last :meth:`~hqp_dex.robots.RobotModel.update` (what :func:`manipulability`
@@ -70,13 +88,8 @@ class FusedManipulability:
 
     def __init__(self, robot: RobotModel, frame: str, backend: str) -> None:
         from hqp_dex.codegen.backend import buffered
-        from hqp_dex.robots.symbolic import SymbolicKinematics
 
-        kin = SymbolicKinematics(robot, [frame])
-        J = kin.jacobian(frame)
-        w = ca.sqrt(ca.fmax(ca.det(ca.mtimes(J, J.T)), 0.0))
-        name = f"manipulability_{c_identifier(robot.name)}_{c_identifier(frame)}"
-        f = dense_function(name, [kin.q], [w, ca.gradient(w, kin.q)], ["q"], ["w", "dw"])
+        f = manipulability_function(robot, frame)
         self.robot = robot
         self.frame = frame
         self._f = buffered(f, backend)  # type: ignore[arg-type]
@@ -151,6 +164,10 @@ class Manipulability(Task):
         self._fused = (
             None if backend == "python" else fused_manipulability(robot, self.frame, backend)
         )
+
+    def symbolic(self, robot: RobotModel) -> ca.Function:
+        """``w`` and ``dw/dq`` of the finger (:func:`manipulability_function`)."""
+        return manipulability_function(robot, self.frame)
 
     def _w(self, ctx: TaskContext, gradient: bool) -> tuple[float, FloatArray | None]:
         fused = self._fused

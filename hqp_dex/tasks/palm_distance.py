@@ -18,7 +18,7 @@ compiled loop's form of the task.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -85,16 +85,30 @@ class PalmDistance(Task):
             UnknownNameError: an unknown backend.
             CompileError: ``"c"`` without a working C compiler.
         """
-        import casadi as ca
-
         from hqp_dex.codegen.backend import buffered, check_backend
-        from hqp_dex.robots.symbolic import SymbolicKinematics
-        from hqp_dex.symbolic import c_identifier, dense_function
 
         check_backend(backend)
         if backend == "python":
             self._fused, self._fused_model = None, None
             return
+        f = self.symbolic(robot)
+        self._fused = buffered(f, backend)  # type: ignore[arg-type]
+        self._fused.inputs[0][:] = np.nan
+        self._fused_model = robot.model
+
+    def symbolic(self, robot: RobotModel) -> Any:
+        """``F`` of eq. (32) and ``dF/dq`` ``(1, nq)`` as one CasADi function of ``q`` [rad],
+        the object position ``p_o`` [m] and rotation ``R_o`` (inputs ``q``, ``p_o``, ``R_o``;
+        outputs ``F``, ``dF_dq``).
+
+        Raises:
+            ModelError: semi-axes that do not match the robot's space.
+        """
+        import casadi as ca
+
+        from hqp_dex.robots.symbolic import SymbolicKinematics
+        from hqp_dex.symbolic import c_identifier, dense_function
+
         d = robot.space.dim_p
         if self.axes.size != d:
             raise ModelError(
@@ -106,16 +120,13 @@ class PalmDistance(Task):
         p_o, R_o = ca.SX.sym("p_o", d), ca.SX.sym("R_o", d, d)
         sc = ca.mtimes(R_o.T, p - p_o) / ca.DM(self.axes)
         F = 1.0 - ca.dot(sc, sc)
-        f = dense_function(
+        return dense_function(
             f"palm_distance_{c_identifier(robot.name)}_{c_identifier(self.palm)}",
             [kin.q, p_o, R_o],
             [F, ca.jacobian(F, kin.q)],
             ["q", "p_o", "R_o"],
             ["F", "dF_dq"],
         )
-        self._fused = buffered(f, backend)  # type: ignore[arg-type]
-        self._fused.inputs[0][:] = np.nan
-        self._fused_model = robot.model
 
     def _fused_at(self, ctx: TaskContext) -> tuple[float, np.ndarray] | None:
         """``F`` and ``dF/dq`` ``(nq,)`` from the fused function at ``ctx`` (``None``: Python)."""

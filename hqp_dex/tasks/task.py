@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -154,6 +155,11 @@ class Task(ABC):
     @abstractmethod
     def compute(self, ctx: TaskContext) -> TaskValue:
         """Value ``sigma_t`` and Jacobian ``J_t`` (``(dim, ctx.n)``) at ``ctx``."""
+
+    def symbolic(self, robot: RobotModel) -> Any:
+        """The task's fused CasADi function (what the compiled loop evaluates and
+        ``hqp-dex codegen`` exports), or ``None`` (default: the task has no symbolic form)."""
+        return None
 
     def error(self, value: TaskValue) -> FloatArray:
         """``e_t = sigma_td - sigma_t``."""
