@@ -195,3 +195,34 @@ def test_units_convert_to_si():
     assert parse_quantity("5 cm", "length") == pytest.approx(0.05)
     np.testing.assert_allclose(parse_quantity("[1, 2] mm", "length"), [1e-3, 2e-3])
     assert parse_quantity(2.5, "dimensionless") == 2.5
+
+
+def test_clearance_series_is_the_per_row_pinocchio_evaluation(exchange, rng):
+    """The mapped symbolic clearances of the exchange's metrics (smallest fingertip distance
+    of eqs. 34-35, largest palm ``F`` of eq. 32) equal the per-row evaluation with Pinocchio,
+    for configurations and object poses that put palms inside and outside ``S``."""
+    import math
+
+    from hqp_dex.constraints import finger_distances
+    from hqp_dex.problems.exchange.summary import _palm_tasks, clearance_series
+    from hqp_dex.spaces import PLANAR
+
+    n = 60
+    robot = exchange.robot
+    q = exchange.grasp.q + rng.normal(scale=0.5, size=(n, robot.nq))
+    pose = np.column_stack([rng.normal(scale=0.3, size=(n, 2)), rng.uniform(-1, 1, n)])
+    for k in range(0, n, 2):  # every other object at a palm: inside S
+        robot.update(q[k])
+        pose[k, :2] = robot.frame_pose(robot.palm_frames[k % 4 // 2])[0] + rng.normal(0, 0.02, 2)
+    d_min, F_max = clearance_series(exchange, q, pose)
+    assert d_min.shape == F_max.shape == (n,)
+    palms = _palm_tasks(exchange)
+    for k in range(n):
+        robot.update(q[k])
+        assert d_min[k] == pytest.approx(
+            finger_distances(robot, robot.finger_frames).min(), abs=1e-13
+        )
+        R_o = PLANAR.rotation(pose[k, 2:])
+        F = max(t.value_at(robot.frame_pose(t.palm)[0], pose[k, :2], R_o) for t in palms)
+        assert F_max[k] == pytest.approx(F, abs=1e-13)
+    assert np.any(F_max > 0) and np.any(F_max < 0) and math.isfinite(d_min.max())

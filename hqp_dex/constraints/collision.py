@@ -90,8 +90,9 @@ class FingerCollision(Limit):
         self._fused: BufferedFunction | None = None
         self._fused_model: object = None
 
-    def _pair_expressions(self, kin: SymbolicKinematics) -> tuple[list[Any], list[Any]]:
-        """Distances ``d_ii'`` and rows ``(p_i - p_i')^T (J_P,i - J_P,i') / d_ii'`` of every
+    def pair_expressions(self, kin: SymbolicKinematics) -> tuple[list[Any], list[Any]]:
+        """The symbolic form of :meth:`distance_rows` for every couple (in :attr:`pairs`
+        order): distances ``d_ii'`` and rows ``(p_i - p_i')^T (J_P,i - J_P,i') / d_ii'`` of every
         couple, as expressions of ``kin.q``."""
         import casadi as ca
 
@@ -126,7 +127,7 @@ class FingerCollision(Limit):
             self._fused, self._fused_model = None, None
             return
         kin = SymbolicKinematics(robot, self.frames)
-        dist, rows = self._pair_expressions(kin)
+        dist, rows = self.pair_expressions(kin)
         f = dense_function(
             f"finger_distances_{c_identifier(robot.name)}_{c_identifier(self.name)}",
             [kin.q],
@@ -143,7 +144,7 @@ class FingerCollision(Limit):
         than ``d_s`` masked out), as expressions of ``kin.q``."""
         import casadi as ca
 
-        dist, rows = self._pair_expressions(kin)
+        dist, rows = self.pair_expressions(kin)
         C = ca.SX(0.0)
         g, D = [], []
         for n, row in zip(dist, rows, strict=True):

@@ -10,14 +10,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hqp_dex.constraints import finger_distances
+from hqp_dex.constraints import FingerCollision
 from hqp_dex.problems.exchange.build import ExchangeSystem, safe_joint_ranges
 from hqp_dex.problems.exchange.controllers import PHASES
-from hqp_dex.robots.robot import RobotModel
 from hqp_dex.scenario import Verdict
 from hqp_dex.scenario.grasp import contact_failures
 from hqp_dex.sim.record import RunRecord
-from hqp_dex.spaces import PLANAR
 from hqp_dex.tasks import PalmDistance
 
 FloatArray = NDArray[np.float64]
@@ -66,23 +64,26 @@ def clearance_series(
 ) -> tuple[FloatArray, FloatArray]:
     """Per row of ``q`` ``(n, nq)``: the smallest fingertip distance [m] (eqs. 34-35) and the
     largest palm-surface ``F`` (eq. 32 around the pose ``pose_d`` ``(n, 3)``; ``F <= 0``
-    outside ``S``), ``(n,)`` each, by the formulas of the limit and the task themselves."""
+    outside ``S``), ``(n,)`` each, by the formulas of the limit and the task themselves (their
+    symbolic forms, :meth:`~hqp_dex.constraints.FingerCollision.pair_expressions` and
+    :meth:`~hqp_dex.tasks.PalmDistance.symbolic`, mapped over the rows in one evaluation)."""
+    import casadi as ca
+
+    from hqp_dex.robots.symbolic import SymbolicKinematics
+
     robot = sc.robot
-    model = RobotModel(
-        robot.model, robot.space, robot.finger_frames, robot.palm_frames, name=robot.name
-    )
-    palms = _palm_tasks(sc)
-    dist = np.full(q.shape[0], math.inf)
-    palm = np.full(q.shape[0], -math.inf)
-    for k, (qk, pk) in enumerate(zip(q, pose_d, strict=True)):
-        model.update(qk)
-        d = finger_distances(model, model.finger_frames)
-        if d.size:
-            dist[k] = float(d.min())
-        R_o = PLANAR.rotation(np.array([pk[2]]))
-        for task in palms:
-            palm[k] = max(palm[k], task.value_at(model.frame_pose(task.palm)[0], pk[:2], R_o))
-    return dist, palm
+    n = q.shape[0]
+    kin = SymbolicKinematics(robot)
+    pose = ca.SX.sym("pose", 3)
+    c, s = ca.cos(pose[2]), ca.sin(pose[2])
+    R_o = ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
+    dist, _ = FingerCollision(robot.finger_frames).pair_expressions(kin)
+    palm = [t.symbolic(robot)(kin.q, pose[:2], R_o)[0] for t in _palm_tasks(sc)]
+    outs = [ca.mmin(ca.vertcat(*dist)) if dist else ca.SX(math.inf)]
+    outs.append(ca.mmax(ca.vertcat(*palm)) if palm else ca.SX(-math.inf))
+    f = ca.Function("clearance", [kin.q, pose], outs)
+    d_min, F_max = f.map(n)(np.asarray(q, dtype=np.float64).T, np.asarray(pose_d).T)
+    return np.asarray(d_min).ravel(), np.asarray(F_max).ravel()
 
 
 BINDING_BANDS = {
