@@ -175,3 +175,51 @@ def test_planar_model_rejects_an_out_of_plane_joint():
     m.addFrame(pin.Frame("tip", j, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
     with pytest.raises(ModelError, match="revolute joint about z"):
         RobotModel(m, PLANAR, ["tip"])
+
+
+def test_dual_arm_hands_is_the_system_of_fig1():
+    """Torso 3 + two arms of 7 + two hands of three 4-joint fingers: 41 active joints, six
+    fingers whose chains (eq. 1) are torso, arm and finger (14 joints), two palms; the arms
+    point away from the torso and the fingers curl towards the palm's +z."""
+    from hqp_dex.robots import build_dual_arm_hands
+
+    robot = build_dual_arm_hands()
+    assert robot.nq == 41 and robot.space is SPATIAL
+    assert robot.finger_frames == ("r_f1", "r_f2", "r_f3", "l_f1", "l_f2", "l_f3")
+    assert robot.palm_frames == ("r_palm", "l_palm")
+    names = robot.joint_names
+    assert names[:3] == ("torso_j1", "torso_j2", "torso_j3")
+    for f in robot.finger_frames:
+        chain = [names[j] for j in robot.chain(f)]
+        side = f[0]
+        assert len(chain) == 14
+        assert chain[:3] == ["torso_j1", "torso_j2", "torso_j3"]
+        assert chain[3:10] == [f"{side}_arm_j{k}" for k in range(1, 8)]
+        assert chain[10:] == [f"{f}_j{k}" for k in range(1, 5)]
+    q = np.zeros(robot.nq)
+    robot.update(q)
+    (pr, Rr), (pl, _) = robot.frame_pose("r_palm"), robot.frame_pose("l_palm")
+    reach = 0.31 + 0.4 + 0.39 + 0.078
+    np.testing.assert_allclose(pr, [0.0, -0.25 - reach, 0.6], atol=1e-12)
+    np.testing.assert_allclose(pl, [0.0, 0.25 + reach, 0.6], atol=1e-12)
+    # a flexion of -90 deg of every phalanx of r_f1 curls it towards the palm's +z
+    z_palm = Rr[:, 2]
+    tip0 = robot.frame_pose("r_f1")[0]
+    for k in (2, 3, 4):
+        q[names.index(f"r_f1_j{k}")] = -0.5
+    robot.update(q)
+    tip1 = robot.frame_pose("r_f1")[0]
+    assert (tip1 - tip0) @ z_palm > 0.03
+    lo, hi = robot.lower[names.index("r_f1_j2")], robot.upper[names.index("r_f1_j2")]
+    assert lo == pytest.approx(-np.radians(110)) and hi == pytest.approx(np.radians(20))
+
+
+def test_dual_arm_hands_refuses_bad_dimensions():
+    from hqp_dex.robots import build_dual_arm_hands
+
+    with pytest.raises(ModelError, match="7 arm offsets"):
+        build_dual_arm_hands(arm_offsets=(0.3, 0.4))
+    with pytest.raises(ModelError, match="flexion_range"):
+        build_dual_arm_hands(flexion_range=(1.0, 0.5))
+    with pytest.raises(ModelError, match="phalanges"):
+        build_dual_arm_hands(phalanx_lengths=(0.01, -0.04, 0.03, 0.02))

@@ -92,6 +92,14 @@ def test_spatial_arm_finger_matches_pinocchio(rng):
     _check_against_pinocchio(build_spatial_arm_finger(), rng)
 
 
+def test_dual_arm_hands_match_pinocchio(rng):
+    """The 41-joint bimanual system (eq. 1's torso, arm and finger chains) as symbolic
+    kinematics, against Pinocchio."""
+    from hqp_dex.robots import build_dual_arm_hands
+
+    _check_against_pinocchio(build_dual_arm_hands(), rng)
+
+
 def test_random_tree_of_every_joint_type_matches_pinocchio(rng):
     _check_against_pinocchio(_random_tree(rng), rng)
 

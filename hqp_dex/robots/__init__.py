@@ -5,6 +5,7 @@ CasADi expressions derived from the Pinocchio model (:class:`SymbolicKinematics`
 from hqp_dex.robots.builders import (
     FingerSpec,
     GripperSpec,
+    build_dual_arm_hands,
     build_planar_grippers,
     build_spatial_arm_finger,
     rod_inertia,
@@ -18,6 +19,7 @@ __all__ = [
     "GripperSpec",
     "RobotModel",
     "SymbolicKinematics",
+    "build_dual_arm_hands",
     "build_planar_grippers",
     "build_spatial_arm_finger",
     "rod_inertia",

@@ -6,6 +6,10 @@
   joints and 4 fingertips.
 - :func:`build_spatial_arm_finger`: one spatial finger chain (a 4-joint finger on a 7-joint
   arm) that exercises the spatial code path.
+- :func:`build_dual_arm_hands`: the bimanual system of the paper's Fig. 1 (section 2.1): a
+  3-joint torso carrying two 7-joint arms (``z y z y z y z``, DLR/KUKA-like), each ending in a
+  hand of three 4-joint fingers (abduction, three flexions), 41 active joints and six
+  fingertips.
 
 Links are uniform slender rods along their local ``x`` axis (spatial: along the joint-to-joint
 offset); the inertia of a rod of mass ``m`` and length ``L`` about its centre is ``m L^2/12``
@@ -28,6 +32,7 @@ from hqp_dex.spaces import PLANAR, SPATIAL
 __all__ = [
     "FingerSpec",
     "GripperSpec",
+    "build_dual_arm_hands",
     "build_planar_grippers",
     "build_spatial_arm_finger",
     "rod_inertia",
@@ -229,8 +234,16 @@ def build_spatial_arm_finger(
 
 
 def _add_revolute(
-    model: pin.Model, parent: int, placement: pin.SE3, name: str, axis: str, limit: float
+    model: pin.Model,
+    parent: int,
+    placement: pin.SE3,
+    name: str,
+    axis: str,
+    limit: float,
+    lower: float | None = None,
 ) -> int:
+    """A revolute joint about the local ``axis`` with limits ``[lower, limit]`` (default
+    ``lower = -limit``) [rad]."""
     joint = {"x": pin.JointModelRX, "y": pin.JointModelRY, "z": pin.JointModelRZ}[axis]()
     jid = model.addJoint(
         parent,
@@ -239,7 +252,137 @@ def _add_revolute(
         name,
         np.array([1e3]),
         np.array([1e3]),
-        np.array([-limit]),
+        np.array([-limit if lower is None else lower]),
         np.array([limit]),
     )
     return int(jid)
+
+
+#: The three fingers of a hand of :func:`build_dual_arm_hands`: name suffix, base position in
+#: the palm frame [m] and rotation of the base about the palm's ``z`` [rad]. Two fingers side
+#: by side along the palm's ``x``, and a thumb facing them; all curl towards the palm's ``+z``.
+HAND_FINGERS: tuple[tuple[str, tuple[float, float, float], float], ...] = (
+    ("f1", (0.04, 0.025, 0.0), 0.0),
+    ("f2", (0.04, -0.025, 0.0), 0.0),
+    ("f3", (-0.04, 0.0, 0.0), math.pi),
+)
+
+
+def build_dual_arm_hands(
+    *,
+    torso_offsets: Sequence[float] = (0.15, 0.0, 0.45),
+    shoulder_width: float = 0.5,
+    arm_offsets: Sequence[float] = (0.31, 0.0, 0.4, 0.0, 0.39, 0.0, 0.078),
+    phalanx_lengths: Sequence[float] = (0.01, 0.045, 0.035, 0.025),
+    torso_mass: float = 8.0,
+    arm_mass: float = 2.0,
+    finger_mass: float = 0.05,
+    arm_limit: float = math.radians(170.0),
+    torso_limit: float = math.radians(90.0),
+    abduction_limit: float = math.radians(30.0),
+    flexion_range: tuple[float, float] = (math.radians(-20.0), math.radians(110.0)),
+    rotor_inertia: float = 0.0,
+) -> RobotModel:
+    """The bimanual system of Fig. 1 (section 2.1): a torso, two arms, two three-fingered hands.
+
+    The torso has three joints (``z``, then two about ``y``) with the given offsets along its
+    ``z``; at its top a shoulder frame carries the right arm (at ``-shoulder_width/2`` along
+    ``y``) and the left arm (at ``+shoulder_width/2``), each mounted with its first axis
+    pointing sideways, away from the torso. Each arm has seven joints (axes
+    ``z y z y z y z`` with the offsets ``arm_offsets`` along its ``z``, a DLR/KUKA-like
+    layout) and ends in a palm frame (``r_palm``, ``l_palm``). Each hand has the three fingers
+    of :data:`HAND_FINGERS`, each of four joints: an abduction about its base ``z`` and three
+    flexions about ``y``, phalanges along ``x``. The finger frames ``Sigma_f`` (where the pads
+    are attached) are the distal ends: ``r_f1, r_f2, r_f3, l_f1, l_f2, l_f3``, in that order.
+    Joint names: ``torso_j1..3``, ``r_arm_j1..7``, ``r_f1_j1..4``, ..., ``l_f3_j1..4``.
+
+    With the defaults, 41 active joints (3 + 2 x (7 + 3 x 4)), six fingers, and every finger's
+    chain (eq. 1) is torso, arm and finger: 14 joints.
+
+    Args:
+        torso_offsets: Offset along ``z`` from each torso joint to the next (and to the
+            shoulders) [m].
+        shoulder_width: Distance between the two arms' bases [m].
+        arm_offsets: Offset along ``z`` from each arm joint to the next (and to the palm) [m].
+        phalanx_lengths: Offset along ``x`` from the finger's base (abduction) joint to the
+            first flexion, and the length of each phalanx [m] (four values).
+        torso_mass, arm_mass, finger_mass: Mass of each torso link, arm link, phalanx [kg].
+        arm_limit, torso_limit: Symmetric joint limits [rad].
+        abduction_limit: Symmetric limit of the fingers' abduction [rad].
+        flexion_range: Limits of the fingers' flexions [rad].
+        rotor_inertia: Reflected motor inertia of every joint (``armature``) [kg m^2].
+
+    Raises:
+        ModelError: non-positive lengths or masses, or wrong numbers of offsets.
+    """
+    if len(torso_offsets) != 3 or len(arm_offsets) != 7 or len(phalanx_lengths) != 4:
+        raise ModelError(
+            "dual arm/hands: expected 3 torso offsets, 7 arm offsets and 4 phalanx lengths but "
+            f"got {len(torso_offsets)}, {len(arm_offsets)} and {len(phalanx_lengths)}"
+        )
+    _check_links("dual arm/hands phalanges", phalanx_lengths, [finger_mass] * 4)
+    _check_links("dual arm/hands torso", [max(t, 1e-3) for t in torso_offsets], [torso_mass] * 3)
+    if not (shoulder_width > 0 and arm_mass > 0 and math.isfinite(arm_mass)):
+        raise ModelError(
+            f"dual arm/hands: expected a positive shoulder width and arm mass but got "
+            f"{shoulder_width!r} and {arm_mass!r}"
+        )
+    lo, hi = flexion_range
+    if not lo < hi:
+        raise ModelError(
+            f"dual arm/hands: expected flexion_range low < high but got {flexion_range}"
+        )
+    model = pin.Model()
+    model.name = "dual_arm_hands"
+    parent = 0
+    placement = pin.SE3.Identity()
+    for k, ax in enumerate(("z", "y", "y"), start=1):
+        parent = _add_revolute(model, parent, placement, f"torso_j{k}", ax, torso_limit)
+        L = max(torso_offsets[k - 1], 1e-3)
+        model.appendBodyToJoint(
+            parent, rod_inertia(torso_mass, L, (0, 0, 1), 0.1), pin.SE3.Identity()
+        )
+        placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, torso_offsets[k - 1]]))
+    torso, shoulders = parent, placement
+    model.addFrame(pin.Frame("shoulders", torso, shoulders, pin.FrameType.OP_FRAME))
+    fingers: list[str] = []
+    palms: list[str] = []
+    for side, sign in (("r", -1.0), ("l", 1.0)):
+        # the arm's base z points sideways, away from the torso (along sign * y)
+        mount = shoulders * pin.SE3(
+            pin.utils.rotate("x", -sign * math.pi / 2),
+            np.array([0.0, sign * shoulder_width / 2, 0.0]),
+        )
+        parent, placement = torso, mount
+        for k, ax in enumerate(("z", "y", "z", "y", "z", "y", "z"), start=1):
+            parent = _add_revolute(model, parent, placement, f"{side}_arm_j{k}", ax, arm_limit)
+            L = max(arm_offsets[k - 1], 1e-3)
+            model.appendBodyToJoint(
+                parent, rod_inertia(arm_mass, L, (0, 0, 1), 0.05), pin.SE3.Identity()
+            )
+            placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, arm_offsets[k - 1]]))
+        wrist, palm = parent, placement
+        model.addFrame(pin.Frame(f"{side}_palm", wrist, palm, pin.FrameType.OP_FRAME))
+        palms.append(f"{side}_palm")
+        for fname, base, yaw in HAND_FINGERS:
+            parent = wrist
+            placement = palm * pin.SE3(pin.utils.rotate("z", yaw), np.array(base))
+            for k, ax in enumerate(("z", "y", "y", "y"), start=1):
+                if k == 1:
+                    parent = _add_revolute(
+                        model, parent, placement, f"{side}_{fname}_j{k}", ax, abduction_limit
+                    )
+                else:  # flexions curl the finger towards the palm's +z: negative about y
+                    parent = _add_revolute(
+                        model, parent, placement, f"{side}_{fname}_j{k}", ax, -lo, lower=-hi
+                    )
+                L = phalanx_lengths[k - 1]
+                model.appendBodyToJoint(
+                    parent, rod_inertia(finger_mass, L, (1, 0, 0), 0.008), pin.SE3.Identity()
+                )
+                placement = pin.SE3(np.eye(3), np.array([L, 0.0, 0.0]))
+            model.addFrame(pin.Frame(f"{side}_{fname}", parent, placement, pin.FrameType.OP_FRAME))
+            fingers.append(f"{side}_{fname}")
+    if rotor_inertia:
+        model.armature = np.full(model.nv, float(rotor_inertia))
+    return RobotModel(model, SPATIAL, fingers, palms, name=model.name)
