@@ -11,7 +11,26 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hqp_dex.surfaces import Ellipse, Ellipsoid, FourierStarCurve, Sphere, Superquadric, Surface
+from hqp_dex.surfaces import (
+    Ellipse,
+    Ellipsoid,
+    FourierStarCurve,
+    Sphere,
+    Superquadric,
+    Surface,
+    UnevenSuperquadric,
+)
+
+#: An irregular spatial object: no symmetry plane (odd terms in x and y z); exponents 2/eps of
+#: even integers, so that its chart is analytic.
+UNEVEN = UnevenSuperquadric(
+    0.12,
+    0.09,
+    0.07,
+    1.0,
+    0.5,
+    [(0.08, (1, 0, 0)), (0.05, (0, 1, 1)), (-0.04, (0, 0, 2)), (0.03, (2, 1, 0))],
+)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -30,6 +49,7 @@ def make_surfaces() -> dict[str, Surface]:
         "ellipsoid": Ellipsoid(0.15, 0.1, 0.07),
         "superquadric": Superquadric(0.12, 0.09, 0.07, 0.5, 0.3),
         "superquadric_round": Superquadric(0.15, 0.1, 0.07, 1.0, 1.0),
+        "superquadric_uneven": UNEVEN,
     }
 
 

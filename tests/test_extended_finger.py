@@ -24,6 +24,7 @@ ALL_SURFACES = [
     "ellipsoid",
     "superquadric",
     "superquadric_round",
+    "superquadric_uneven",
 ]
 
 

@@ -191,3 +191,28 @@ def test_non_star_shaped_fourier_radius_is_rejected():
 def test_invalid_surface_parameters(cls, args):
     with pytest.raises(SurfaceDefinitionError, match="should be"):
         cls(*args)
+
+
+def test_uneven_superquadric_has_no_symmetry_and_its_implicit_function():
+    """The modulated radius breaks the superquadric's symmetry planes; the implicit function
+    is 1 on the chart, below 1 inside and above outside; bad terms are refused by name."""
+    from conftest import UNEVEN
+
+    from hqp_dex.surfaces import UnevenSuperquadric
+
+    s = UNEVEN
+    F = ca.Function("F", [p := ca.SX.sym("p", 3)], [s.implicit(p)])
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        xi = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-1.3, 1.3)])
+        c = np.asarray(s.geometry(xi).c, dtype=float).ravel()
+        assert float(F(c)) == pytest.approx(1.0, abs=1e-12)
+        assert float(F(0.9 * c)) < 1.0 < float(F(1.1 * c))
+        for mirror in (np.diag([-1.0, 1, 1]), np.diag([1.0, -1, 1]), np.diag([1.0, 1, -1])):
+            assert abs(float(F(mirror @ c)) - 1.0) > 1e-4  # the mirror image is off the surface
+    with pytest.raises(SurfaceDefinitionError, match="sum"):
+        UnevenSuperquadric(0.1, 0.1, 0.1, 1.0, 1.0, [(0.6, (1, 0, 0)), (-0.5, (0, 1, 0))])
+    with pytest.raises(SurfaceDefinitionError, match="exponents"):
+        UnevenSuperquadric(0.1, 0.1, 0.1, 1.0, 1.0, [(0.1, (1, -1, 0))])
+    with pytest.raises(SurfaceDefinitionError, match="exponents"):
+        UnevenSuperquadric(0.1, 0.1, 0.1, 1.0, 1.0, [(0.1, (0.5, 0, 0))])

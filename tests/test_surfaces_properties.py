@@ -25,6 +25,7 @@ ALL = [
     "ellipsoid",
     "superquadric",
     "superquadric_round",
+    "superquadric_uneven",
 ]
 
 #: Distance kept from a finite bound of the domain (the poles ``v = +-pi/2`` of the spatial

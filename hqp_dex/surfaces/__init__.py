@@ -3,7 +3,7 @@ with their Gauss frames, normals, the matrix ``C`` of eq. (7) and closest-point 
 
 from hqp_dex.surfaces.closest_point import ClosestPoint, closest_point
 from hqp_dex.surfaces.curves import Ellipse, FourierStarCurve
-from hqp_dex.surfaces.solids import Ellipsoid, Sphere, Superquadric
+from hqp_dex.surfaces.solids import Ellipsoid, Sphere, Superquadric, UnevenSuperquadric
 from hqp_dex.surfaces.surface import Surface, SurfaceGeometry
 
 __all__ = [
@@ -15,5 +15,6 @@ __all__ = [
     "Superquadric",
     "Surface",
     "SurfaceGeometry",
+    "UnevenSuperquadric",
     "closest_point",
 ]

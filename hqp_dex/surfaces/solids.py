@@ -1,4 +1,4 @@
-"""Spatial surfaces: ellipsoid (sphere) and superquadric.
+"""Spatial surfaces: ellipsoid (sphere), superquadric and uneven superquadric.
 
 Both use longitude/latitude chart coordinates ``xi = (u, v)``: ``u`` periodic (period
 ``2 pi``), ``v`` in the open interval ``(-pi/2, pi/2)``. The direction of a chart point is
@@ -15,6 +15,7 @@ Gram-Schmidt completion described in :mod:`hqp_dex.surfaces.surface`.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import casadi as ca
@@ -23,7 +24,7 @@ from hqp_dex.exceptions import SurfaceDefinitionError
 from hqp_dex.spaces import SPATIAL
 from hqp_dex.surfaces.surface import Surface
 
-__all__ = ["Ellipsoid", "Sphere", "Superquadric"]
+__all__ = ["Ellipsoid", "Sphere", "Superquadric", "UnevenSuperquadric"]
 
 _HALF_PI = 0.5 * math.pi
 # longitude u periodic, latitude v in the open interval (-pi/2, pi/2)
@@ -136,11 +137,82 @@ class Superquadric(Surface):
     def chart_expression(self, xi: Any) -> Any:
         u, v = xi[0], xi[1]
         d = ca.vertcat(ca.cos(v) * ca.cos(u), ca.cos(v) * ca.sin(u), ca.sin(v))
-        rho = self.implicit(d) ** (-0.5 * self.eps1)
+        rho = Superquadric.implicit(self, d) ** (-0.5 * self.eps1)  # not a subclass's
         return rho * d
 
     def domain_description(self) -> str:
         return _DOMAIN
+
+
+class UnevenSuperquadric(Superquadric):
+    """A :class:`Superquadric` whose radius is modulated by a polynomial of the direction: an
+    irregular object without symmetry planes (the 3D counterpart of the exchange's Fourier
+    curve).
+
+    Chart: ``c^o(u, v) = (1 + m(d)) rho(d) d(u, v)`` with the superquadric's radial chart
+    ``rho(d) d`` and ``m(d) = sum_k alpha_k d_x^i_k d_y^j_k d_z^l_k`` over the unit direction
+    ``d``. A polynomial of ``d`` is a smooth function on the sphere (the poles included), so
+    the chart is as smooth as the superquadric's; terms of odd degree break its symmetries.
+    The implicit function is ``F(p) (1 + m(p/|p|))^(-2/eps1)`` (1 on the surface: ``F`` is
+    homogeneous of degree ``2/eps1``).
+
+    Args:
+        a, b, c, eps1, eps2: The superquadric (:class:`Superquadric`).
+        modulation: The terms ``(alpha, (i, j, l))`` of ``m``: coefficient and the exponents
+            (non-negative integers) of ``d_x, d_y, d_z``.
+
+    Raises:
+        SurfaceDefinitionError: those of :class:`Superquadric`, negative or non-integer
+            exponents, or ``sum |alpha_k| >= 1`` (the radius could vanish: the surface would
+            not be star-shaped about the origin).
+    """
+
+    def __init__(
+        self,
+        a: float,
+        b: float,
+        c: float,
+        eps1: float,
+        eps2: float,
+        modulation: Sequence[tuple[float, tuple[int, int, int]]],
+        *,
+        name: str = "uneven_superquadric",
+        singular_margin: float = 1e-6,
+    ) -> None:
+        terms: list[tuple[float, tuple[int, int, int]]] = []
+        for alpha, powers in modulation:
+            ok = len(powers) == 3 and all(int(k) == k and k >= 0 for k in powers)
+            if not (ok and math.isfinite(alpha)):
+                raise SurfaceDefinitionError(
+                    f"{name}: expected modulation terms (alpha, (i, j, l)) with finite alpha and "
+                    f"non-negative integer exponents but got {(alpha, powers)!r}"
+                )
+            terms.append((float(alpha), (int(powers[0]), int(powers[1]), int(powers[2]))))
+        total = sum(abs(t[0]) for t in terms)
+        if not total < 1.0:
+            raise SurfaceDefinitionError(
+                f"{name}: the modulation's sum |alpha| should be below 1 (a positive radius "
+                f"everywhere) but is {total:g}"
+            )
+        self.modulation = tuple(terms)
+        super().__init__(a, b, c, eps1, eps2, name=name, singular_margin=singular_margin)
+
+    def modulation_of(self, d: Any) -> Any:
+        """``m(d)`` for a unit direction ``d`` (CasADi expression or array)."""
+        m = 0.0 * d[0]
+        for alpha, (i, j, k) in self.modulation:
+            m = m + alpha * d[0] ** i * d[1] ** j * d[2] ** k
+        return m
+
+    def chart_expression(self, xi: Any) -> Any:
+        u, v = xi[0], xi[1]
+        d = ca.vertcat(ca.cos(v) * ca.cos(u), ca.cos(v) * ca.sin(u), ca.sin(v))
+        return (1.0 + self.modulation_of(d)) * super().chart_expression(xi)
+
+    def implicit(self, p: Any) -> Any:
+        """Implicit function (1 on the surface, < 1 inside); CasADi expression."""
+        d = p / ca.norm_2(p)
+        return Superquadric.implicit(self, p) * (1.0 + self.modulation_of(d)) ** (-2.0 / self.eps1)
 
 
 def _abs_pow(s: Any, k: float) -> Any:
