@@ -33,11 +33,23 @@ def spatial_robot():
     return build_spatial_arm_finger()
 
 
-def _cases(exchange, spatial_robot):
-    return {
+@pytest.fixture(scope="module")
+def dual_robot():
+    from hqp_dex.robots import build_dual_arm_hands
+
+    return build_dual_arm_hands()
+
+
+def _cases(exchange, spatial_robot, dual_robot=None):
+    from conftest import UNEVEN
+
+    cases = {
         "planar": (exchange.robot, "f3", exchange.surface),
         "spatial": (spatial_robot, "tip", Superquadric(0.06, 0.05, 0.04, 0.6, 0.8)),
     }
+    if dual_robot is not None:  # a thumb of the bimanual system on the uneven object
+        cases["dual"] = (dual_robot, "l_f3", UNEVEN)
+    return cases
 
 
 def _object_twist(space, k_plus, k_minus, h):
@@ -48,12 +60,13 @@ def _object_twist(space, k_plus, k_minus, h):
     return np.concatenate([v, w])
 
 
-@pytest.mark.parametrize("which", ["planar", "spatial"])
+@pytest.mark.parametrize("which", ["planar", "spatial", "dual"])
 @pytest.mark.parametrize("contact", CONTACTS)
-def test_eq12_holds_along_smooth_motions(exchange, spatial_robot, rng, which, contact):
+def test_eq12_holds_along_smooth_motions(exchange, spatial_robot, dual_robot, rng, which, contact):
     """J_f q_dot + J_eta eta_dot + J_delta_l delta_l_dot = G^T v_o (eq. 12), with v_o the
-    twist of the object pose given by the finger's direct kinematics."""
-    robot, frame, surface = _cases(exchange, spatial_robot)[which]
+    twist of the object pose given by the finger's direct kinematics (``dual``: a thumb of the
+    41-joint bimanual system of Fig. 1 on the uneven superquadric)."""
+    robot, frame, surface = _cases(exchange, spatial_robot, dual_robot)[which]
     finger = ExtendedFinger(frame, surface, contact, SoftPad())
     sp = robot.space
     h = 1e-6
