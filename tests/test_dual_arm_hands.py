@@ -91,3 +91,44 @@ def test_grasp_of_each_phase_closes_and_has_the_counted_dofs(robot, phase):
     # (6 rows): 8 joint motions leave its frame still
     assert a.finger_chain_redundancy == (8,) * N
     assert a.passive_null == (0,) * N  # J_eta_i has full column rank (point contacts)
+
+
+def _quintic(s: float) -> tuple[float, float]:
+    """Smooth 0 -> 1 profile on [0, 1] and its derivative."""
+    s = min(max(s, 0.0), 1.0)
+    return 10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4
+
+
+def test_first_stage_carries_the_object_in_3d(robot):
+    """Eq. (15) on the 41-joint system: hand 1's three soft fingers carry the uneven object
+    along a translation of 12 cm and a rotation of 35 deg about a tilted axis in 1.5 s (the
+    references alone, at 2 ms); every extended finger's implied pose stays on the desired one
+    (the closure of eq. 14) within 0.1 mm and 0.05 deg, and ends on it."""
+    from hqp_dex.control.clik import ClosedLoopIK
+    from hqp_dex.spaces import rotation_matrix, rotation_vector
+
+    contacts = PHASES["hand 1 holds"]
+    fingers = [ExtendedFinger(f, UNEVEN, c, SoftPad()) for f, c in contacts.items()]
+    system = GraspSystem(robot, fingers)
+    xi = np.array([XI[f] for f in contacts])
+    dl = np.full(3, 1e-3)
+    state = system.solve_grasp(P_O, np.eye(3), xi, dl, _posture(robot))
+    clik = ClosedLoopIK(robot, fingers, gain=50.0, weight_passive=10.0)
+    clik.reset(state.q, state.eta, dl, (0, 1, 2))
+    dp = np.array([0.05, -0.1, 0.04])
+    axis = np.array([0.3, 1.0, 0.5]) / np.linalg.norm([0.3, 1.0, 0.5])
+    angle, T, dt = np.radians(35.0), 1.5, 2e-3
+    worst_p = worst_r = 0.0
+    for k in range(round(T / dt) + 100):
+        s, ds = _quintic(k * dt / T)
+        p_d, R_d = P_O + s * dp, rotation_matrix(s * angle * axis)
+        v_od = np.concatenate([ds / T * dp, ds / T * angle * axis])
+        terms = clik.terms(p_d, R_d, v_od)
+        assert terms.kinematics is not None
+        for a in range(3):
+            worst_p = max(worst_p, float(np.linalg.norm(terms.kinematics.p_o[a] - p_d)))
+            E = R_d @ terms.kinematics.R_o[a].T
+            worst_r = max(worst_r, float(np.linalg.norm(rotation_vector(E))))
+        clik.integrate(terms.main, dt)
+    assert worst_p <= 1e-4 and np.degrees(worst_r) <= 0.05
+    assert np.abs(terms.e_o).max() <= 1e-6  # converged at rest on the final pose
