@@ -103,7 +103,7 @@ def test_first_stage_carries_the_object_in_3d(robot):
     """Eq. (15) on the 41-joint system: hand 1's three soft fingers carry the uneven object
     along a translation of 12 cm and a rotation of 35 deg about a tilted axis in 1.5 s (the
     references alone, at 2 ms); every extended finger's implied pose stays on the desired one
-    (the closure of eq. 14) within 0.1 mm and 0.05 deg, and ends on it."""
+    (the closure of eq. 14) within 20 um and 5e-3 deg, and ends on it."""
     from hqp_dex.control.clik import ClosedLoopIK
     from hqp_dex.spaces import rotation_matrix, rotation_vector
 
@@ -130,5 +130,5 @@ def test_first_stage_carries_the_object_in_3d(robot):
             E = R_d @ terms.kinematics.R_o[a].T
             worst_r = max(worst_r, float(np.linalg.norm(rotation_vector(E))))
         clik.integrate(terms.main, dt)
-    assert worst_p <= 1e-4 and np.degrees(worst_r) <= 0.05
+    assert worst_p <= 2e-5 and np.degrees(worst_r) <= 5e-3  # measured: 6.1 um, 1.8e-3 deg
     assert np.abs(terms.e_o).max() <= 1e-6  # converged at rest on the final pose
