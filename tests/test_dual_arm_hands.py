@@ -25,14 +25,15 @@ from hqp_dex.robots import build_dual_arm_hands
 
 P_O = np.array([0.45, 0.0, 0.55])
 #: Contacts (chart coordinates of the uneven object): hand 1 (right) on the -y side, hand 2
-#: (left) on the +y side, two fingers above the equator and the thumb below.
+#: (left) on the +y side; on each, two fingers on the upper half and the thumb on the lower
+#: half, in opposition (so that the grip can squeeze and carry the weight).
 XI = {
-    "r_f1": (-np.pi / 2 + 0.35, 0.3),
-    "r_f2": (-np.pi / 2 - 0.35, 0.3),
-    "r_f3": (-np.pi / 2, -0.5),
-    "l_f1": (np.pi / 2 - 0.25, 0.3),
-    "l_f2": (np.pi / 2 + 0.25, 0.3),
-    "l_f3": (np.pi / 2, -0.5),
+    "r_f1": (-np.pi / 2 + 0.5, 0.9),
+    "r_f2": (-np.pi / 2 - 0.5, 0.9),
+    "r_f3": (-np.pi / 2, -0.9),
+    "l_f1": (np.pi / 2 - 0.5, 0.9),
+    "l_f2": (np.pi / 2 + 0.5, 0.9),
+    "l_f3": (np.pi / 2, -0.9),
 }
 PASSIVE = {"hard_frictionless": 5, "hard_friction": 3, "soft_finger": 2}
 
@@ -132,3 +133,102 @@ def test_first_stage_carries_the_object_in_3d(robot):
         clik.integrate(terms.main, dt)
     assert worst_p <= 2e-5 and np.degrees(worst_r) <= 5e-3  # measured: 6.1 um, 1.8e-3 deg
     assert np.abs(terms.e_o).max() <= 1e-6  # converged at rest on the final pose
+
+
+def test_spatial_force_plan_balances_the_object():
+    """The 3D holding-force plan: a symmetric three-finger grasp of a sphere in equilibrium
+    keeps its nominal forces; two opposite soft fingers holding a weight keep their normal
+    forces and share the weight tangentially (demand m g / (2 f)); the plan balances the
+    uneven object's grasp exactly."""
+    from hqp_dex.control.force_planner import plan_holding_forces_spatial
+
+    ang = np.radians([0.0, 120.0, 240.0])
+    normals = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(3)])
+    plan = plan_holding_forces_spatial(
+        0.1 * normals, normals, np.zeros(3), np.full(3, 5.0), np.zeros(6)
+    )
+    np.testing.assert_allclose(plan.normal, 5.0, atol=1e-12)
+    assert plan.residual <= 1e-12 and plan.friction_demand <= 1e-12
+    n2 = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    w = np.array([0.0, 0.0, -9.81 * 0.5, 0.0, 0.0, 0.0])
+    plan = plan_holding_forces_spatial(
+        0.1 * n2, n2, np.zeros(3), np.full(2, 8.0), w, soft=np.ones(2, bool)
+    )
+    np.testing.assert_allclose(plan.normal, 8.0, atol=1e-12)
+    np.testing.assert_allclose(plan.tangential, 9.81 * 0.5 / 2, atol=1e-12)
+    assert plan.friction_demand == pytest.approx(9.81 * 0.5 / 16.0)
+    assert plan.residual <= 1e-12
+
+
+def test_closed_loop_carry_in_3d(robot):
+    """Both stages and the spatial plant: hand 1's three soft fingers (mu = 0.8, torsion
+    mu_r = 5 mm) hold the uneven object (0.3 kg) against gravity with planned forces and carry
+    it 12 cm and 35 deg in 1.5 s (after 0.25 s at rest): no contact is lost and the object
+    stays within 2 mm and 1 deg of its trajectory (the issue's bound for the carried object;
+    measured 1.6 mm and 0.62 deg)."""
+    from hqp_dex.control.clik import ClosedLoopIK
+    from hqp_dex.control.force_planner import plan_holding_forces_spatial
+    from hqp_dex.control.force_position import ForcePositionGains, ParallelForcePosition
+    from hqp_dex.sim.plant3d import SpatialObject, SpatialPlant, SpatialTip
+    from hqp_dex.spaces import rotation_matrix, rotation_vector
+
+    robot = build_dual_arm_hands(rotor_inertia=0.05)  # geared joints: stable at 2 ms
+    names = ["r_f1", "r_f2", "r_f3"]
+    pad, m, nominal = SoftPad(), 0.3, np.full(3, 10.0)
+    fingers = [ExtendedFinger(f, UNEVEN, "soft_finger", pad) for f in names]
+    system = GraspSystem(robot, fingers)
+    xi = np.array([XI[f] for f in names])
+    weight = np.array([0.0, 0.0, -9.81 * m, 0.0, 0.0, 0.0])
+    soft = np.ones(3, dtype=bool)
+
+    def plan_at(k):
+        return plan_holding_forces_spatial(
+            k.contact_points, k.normals, P_O, nominal, weight, soft=soft, f_min=2.0
+        )
+
+    state = system.solve_grasp(P_O, np.eye(3), xi, np.full(3, 2e-4), _posture(robot))
+    for _ in range(3):  # the pads compressed for the planned forces: the start is at rest
+        dl = np.array(
+            [pad.compression_for_force(f) for f in plan_at(system.evaluate(state)).normal]
+        )
+        state = system.solve_grasp(P_O, np.eye(3), xi, dl, state.q)
+    obj = SpatialObject(UNEVEN, m, m * 4e-3 * np.eye(3))
+    tips = [SpatialTip(f, pad, friction=0.8, torsion_friction=5e-3) for f in names]
+    plant = SpatialPlant(robot, obj, tips)
+    plant.reset(state.q, P_O, np.eye(3))
+    clik = ClosedLoopIK(robot, fingers, gain=50.0, weight_passive=10.0)
+    clik.reset(state.q, state.eta, dl, (0, 1, 2))
+    gains = ForcePositionGains(k_P=1e4, trunk_kp=4000.0, trunk_kd=40.0)
+    second = ParallelForcePosition(robot, names, gains)
+    dp = np.array([0.05, -0.1, 0.04])
+    axis = np.array([0.3, 1.0, 0.5]) / np.linalg.norm([0.3, 1.0, 0.5])
+    angle, T, dt, rest = np.radians(35.0), 1.5, 2e-3, 0.25
+    prev = np.zeros(robot.nq)
+    worst_p = worst_r = demand = 0.0
+    for k in range(round((rest + T + 0.25) / dt)):
+        s, ds = _quintic(max(k * dt - rest, 0.0) / T)
+        p_d, R_d = P_O + s * dp, rotation_matrix(s * angle * axis)
+        v_od = np.concatenate([ds / T * dp, ds / T * angle * axis])
+        terms = clik.terms(p_d, R_d, v_od)
+        assert terms.kinematics is not None
+        plan = plan_holding_forces_spatial(
+            terms.kinematics.contact_points, terms.kinematics.normals, p_d, nominal, weight,
+            soft=soft, f_min=2.0,
+        )  # fmt: skip
+        demand = max(demand, plan.friction_demand)
+        clik.integrate(terms.main, dt)
+        qd_dot = terms.main[: robot.nq].copy()
+        qd_ddot = (qd_dot - prev) / dt if k else np.zeros(robot.nq)
+        prev = qd_dot
+        cs = plant.contacts()
+        tau = second.torques(
+            plant.q, plant.v, clik.state.q, plant.measure_normal_forces(), plan.normal,
+            cs.normals, cs.in_contact, dt, q_dot_d=qd_dot, q_ddot_d=qd_ddot,
+        )  # fmt: skip
+        plant.step(tau, dt)
+        assert plant.contacts().in_contact.all(), f"a contact was lost at t = {k * dt:.3f} s"
+        p, R = plant.object_pose
+        worst_p = max(worst_p, float(np.linalg.norm(p - p_d)))
+        worst_r = max(worst_r, float(np.linalg.norm(rotation_vector(R_d @ R.T))))
+    assert demand < 0.8  # the plan stays inside the friction cones
+    assert worst_p <= 2e-3 and np.degrees(worst_r) <= 1.0
