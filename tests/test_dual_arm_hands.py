@@ -160,15 +160,16 @@ def test_spatial_force_plan_balances_the_object():
     assert plan.residual <= 1e-12
 
 
-def test_closed_loop_carry_in_3d(robot):
-    """Both stages and the spatial plant: hand 1's three soft fingers (mu = 0.8, torsion
-    mu_r = 5 mm) hold the uneven object (0.3 kg) against gravity with planned forces and carry
-    it 12 cm and 35 deg in 1.5 s (after 0.25 s at rest): no contact is lost and the object
-    stays within 2 mm and 1 deg of its trajectory (the issue's bound for the carried object;
-    measured 1.6 mm and 0.62 deg)."""
-    from hqp_dex.control.clik import ClosedLoopIK
+def test_two_stage_controller_carries_the_object_in_3d():
+    """The two-stage controller (eq. 15 with the 3D holding-force plan, then eq. 16) and the
+    spatial plant: hand 1's three soft fingers (mu = 0.8, torsion mu_r = 5 mm) hold the uneven
+    object (0.3 kg) against gravity and carry it 12 cm and 35 deg in 1.5 s after 0.25 s at
+    rest: no contact is lost, the plan stays inside the friction cones, and the object stays
+    within 2 mm and 1 deg of its trajectory (the issue's bound for the carried object;
+    measured 1.65 mm and 0.70 deg)."""
     from hqp_dex.control.force_planner import plan_holding_forces_spatial
-    from hqp_dex.control.force_position import ForcePositionGains, ParallelForcePosition
+    from hqp_dex.control.force_position import ForcePositionGains
+    from hqp_dex.control.two_stage import ControllerConfig, TwoStageController
     from hqp_dex.sim.plant3d import SpatialObject, SpatialPlant, SpatialTip
     from hqp_dex.spaces import rotation_matrix, rotation_vector
 
@@ -179,56 +180,47 @@ def test_closed_loop_carry_in_3d(robot):
     system = GraspSystem(robot, fingers)
     xi = np.array([XI[f] for f in names])
     weight = np.array([0.0, 0.0, -9.81 * m, 0.0, 0.0, 0.0])
-    soft = np.ones(3, dtype=bool)
-
-    def plan_at(k):
-        return plan_holding_forces_spatial(
-            k.contact_points, k.normals, P_O, nominal, weight, soft=soft, f_min=2.0
-        )
-
     state = system.solve_grasp(P_O, np.eye(3), xi, np.full(3, 2e-4), _posture(robot))
     for _ in range(3):  # the pads compressed for the planned forces: the start is at rest
-        dl = np.array(
-            [pad.compression_for_force(f) for f in plan_at(system.evaluate(state)).normal]
+        k0 = system.evaluate(state)
+        plan = plan_holding_forces_spatial(
+            k0.contact_points, k0.normals, P_O, nominal, weight, soft=np.ones(3, bool), f_min=2.0
         )
+        dl = np.array([pad.compression_for_force(f) for f in plan.normal])
         state = system.solve_grasp(P_O, np.eye(3), xi, dl, state.q)
     obj = SpatialObject(UNEVEN, m, m * 4e-3 * np.eye(3))
     tips = [SpatialTip(f, pad, friction=0.8, torsion_friction=5e-3) for f in names]
     plant = SpatialPlant(robot, obj, tips)
     plant.reset(state.q, P_O, np.eye(3))
-    clik = ClosedLoopIK(robot, fingers, gain=50.0, weight_passive=10.0)
-    clik.reset(state.q, state.eta, dl, (0, 1, 2))
-    gains = ForcePositionGains(k_P=1e4, trunk_kp=4000.0, trunk_kd=40.0)
-    second = ParallelForcePosition(robot, names, gains)
     dp = np.array([0.05, -0.1, 0.04])
     axis = np.array([0.3, 1.0, 0.5]) / np.linalg.norm([0.3, 1.0, 0.5])
-    angle, T, dt, rest = np.radians(35.0), 1.5, 2e-3, 0.25
-    prev = np.zeros(robot.nq)
+    angle, T, rest, dt = np.radians(35.0), 1.5, 0.25, 2e-3
+
+    def trajectory(t: float):
+        s, ds = _quintic(max(t - rest, 0.0) / T)
+        v = np.concatenate([ds / T * dp, ds / T * angle * axis])
+        return P_O + s * dp, rotation_matrix(s * angle * axis), v
+
+    config = ControllerConfig(
+        velocity_feedforward=True,
+        acceleration_feedforward=True,
+        weight_passive=10.0,
+        gains=ForcePositionGains(k_P=1e4, trunk_kp=4000.0, trunk_kd=40.0),
+    )
+    ctrl = TwoStageController(
+        robot, fingers, holding=(0, 1, 2), object_mass=m, gravity=[0.0, 0.0, -9.81],
+        nominal_forces=nominal, approach_xi=xi, config=config, trajectory=trajectory,
+    )  # fmt: skip
+    ctrl.reset(state, P_O, np.eye(3), plan.normal)
     worst_p = worst_r = demand = 0.0
     for k in range(round((rest + T + 0.25) / dt)):
-        s, ds = _quintic(max(k * dt - rest, 0.0) / T)
-        p_d, R_d = P_O + s * dp, rotation_matrix(s * angle * axis)
-        v_od = np.concatenate([ds / T * dp, ds / T * angle * axis])
-        terms = clik.terms(p_d, R_d, v_od)
-        assert terms.kinematics is not None
-        plan = plan_holding_forces_spatial(
-            terms.kinematics.contact_points, terms.kinematics.normals, p_d, nominal, weight,
-            soft=soft, f_min=2.0,
-        )  # fmt: skip
-        demand = max(demand, plan.friction_demand)
-        clik.integrate(terms.main, dt)
-        qd_dot = terms.main[: robot.nq].copy()
-        qd_ddot = (qd_dot - prev) / dt if k else np.zeros(robot.nq)
-        prev = qd_dot
-        cs = plant.contacts()
-        tau = second.torques(
-            plant.q, plant.v, clik.state.q, plant.measure_normal_forces(), plan.normal,
-            cs.normals, cs.in_contact, dt, q_dot_d=qd_dot, q_ddot_d=qd_ddot,
-        )  # fmt: skip
+        tau, info = ctrl.tick(plant.q.copy(), plant.v.copy(), plant.measure_normal_forces(), dt)
         plant.step(tau, dt)
         assert plant.contacts().in_contact.all(), f"a contact was lost at t = {k * dt:.3f} s"
+        demand = max(demand, info.friction_demand)
+        p_d, R_d, _ = trajectory((k + 1) * dt)
         p, R = plant.object_pose
         worst_p = max(worst_p, float(np.linalg.norm(p - p_d)))
         worst_r = max(worst_r, float(np.linalg.norm(rotation_vector(R_d @ R.T))))
-    assert demand < 0.8  # the plan stays inside the friction cones
+    assert demand < 0.8
     assert worst_p <= 2e-3 and np.degrees(worst_r) <= 1.0

@@ -44,13 +44,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
 from hqp_dex.constraints.cost import WeightedCostSum
-from hqp_dex.contact import ExtendedFinger, GraspKinematics, GraspState
+from hqp_dex.contact import ContactType, ExtendedFinger, GraspKinematics, GraspState
 from hqp_dex.control.clik import ClosedLoopIK
-from hqp_dex.control.force_planner import plan_holding_forces
+from hqp_dex.control.force_planner import plan_holding_forces, plan_holding_forces_spatial
 from hqp_dex.control.force_position import ForcePositionGains, ParallelForcePosition
 from hqp_dex.control.resolver import MainTask, Resolver, ResolverTick, TaskEvent
 from hqp_dex.control.schedule import ObjectTrajectory, Phase, PhaseKind, PhaseSchedule, TipMode
-from hqp_dex.exceptions import ModelError, SolverError
+from hqp_dex.exceptions import SolverError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.tasks.manipulability import (
     FusedManipulability,
@@ -184,9 +184,11 @@ class TwoStageController:
         trajectory: The desired object motion (default: held still at the pose of
             :meth:`reset`).
 
-    Raises:
-        ModelError: a spatial robot (the holding-force planner,
-            :mod:`hqp_dex.control.force_planner`, is planar).
+    In space the holders' forces are planned by
+    :func:`~hqp_dex.control.force_planner.plan_holding_forces_spatial` (soft fingers transmit
+    a moment about their normal); the givers of a transfer ramp their normal forces only (the
+    planned tangential forces are left to friction, as the second stage's tangential
+    feedforward is planar).
     """
 
     def __init__(
@@ -204,11 +206,6 @@ class TwoStageController:
         schedule: PhaseSchedule | None = None,
         trajectory: ObjectTrajectory | None = None,
     ) -> None:
-        if not robot.space.is_planar:
-            raise ModelError(
-                "TwoStageController: the holding-force planner is planar "
-                f"(hqp_dex.control.force_planner) but the robot {robot.name!r} is spatial"
-            )
         self.robot = robot
         self.fingers = tuple(fingers)
         self.N = len(self.fingers)
@@ -646,8 +643,9 @@ class TwoStageController:
         """Desired forces: the holders balance the weight and the other tips' forces (the
         measured normal forces of the tips in contact, the prescribed ramps of the givers
         during the transfer, tangential parts included)."""
+        planar = self.space.is_planar
         F = self.object_mass * self.gravity
-        M = 0.0
+        M: float | FloatArray = 0.0 if planar else np.zeros(3)
         holders = set(self.holders)
         nominal = self._nominal(t)
         ramp = self._ramp(t)
@@ -661,23 +659,31 @@ class TwoStageController:
             n = self._normals[i]
             if self._is_giver(i):
                 self.force_desired[i] = nominal[i]
-                self.tangential_desired[i] = self._ft_transfer_start[i] * (1.0 - ramp)
-                f = -self.force_desired[i] * n + self.tangential_desired[i] * np.array(
-                    [-n[1], n[0]]
-                )
+                f = -self.force_desired[i] * n
+                if planar:
+                    self.tangential_desired[i] = self._ft_transfer_start[i] * (1.0 - ramp)
+                    f = f + self.tangential_desired[i] * np.array([-n[1], n[0]])
             else:
                 self.force_desired[i] = nominal[i]
                 self._f_plan[i] += self._plan_alpha * (f_measured[i] - self._f_plan[i])
                 f = -max(float(self._f_plan[i]), 0.0) * n
             r = self._points[i] - self.p_d
             F = F + f
-            M += r[0] * f[1] - r[1] * f[0]
+            M = M + (r[0] * f[1] - r[1] * f[0] if planar else np.cross(r, f))
         h = list(self.holders)
-        plan = plan_holding_forces(
-            self._points[h], self._normals[h], self.p_d, nominal[h], F, M, f_min=self._f_min[h]
-        )
+        if planar:
+            plan = plan_holding_forces(
+                self._points[h], self._normals[h], self.p_d, nominal[h], F, float(M),
+                f_min=self._f_min[h],
+            )  # fmt: skip
+            self.tangential_desired[h] = plan.tangential
+        else:
+            soft = np.array([self.fingers[i].contact_type is ContactType.SOFT_FINGER for i in h])
+            plan = plan_holding_forces_spatial(
+                self._points[h], self._normals[h], self.p_d, nominal[h],
+                np.concatenate([F, M]), soft=soft, f_min=self._f_min[h],
+            )  # fmt: skip
         self.force_desired[h] = plan.normal
-        self.tangential_desired[h] = plan.tangential
         self._demand = plan.friction_demand
 
     def _ramp(self, t: float) -> float:
