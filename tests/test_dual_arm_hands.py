@@ -224,3 +224,49 @@ def test_two_stage_controller_carries_the_object_in_3d():
         worst_r = max(worst_r, float(np.linalg.norm(rotation_vector(R_d @ R.T))))
     assert demand < 0.8
     assert worst_p <= 2e-3 and np.degrees(worst_r) <= 1.0
+
+
+@pytest.mark.parametrize("kind", ["force", "moment"])
+def test_equilibrium_residuals_of_one_hand_in_3d(robot, kind):
+    """eps_f, eps_m of eqs. (25)-(28) over hand 2's three frictionless contacts (fingers 3-5)
+    while hand 1's soft fingers hold: the Jacobian over q~ equals central differences of the
+    residual in the chart coordinates, and the soft fingers' columns are zero."""
+    from hqp_dex.tasks import FrictionlessForceResidual, FrictionlessMomentResidual
+    from hqp_dex.tasks.task import TaskContext
+
+    contacts = PHASES["hand 2 joins"]
+    fingers = [ExtendedFinger(f, UNEVEN, c, SoftPad()) for f, c in contacts.items()]
+    system = GraspSystem(robot, fingers)
+    xi = np.array([XI[f] for f in contacts])
+    state = system.solve_grasp(P_O, np.eye(3), xi, np.full(6, 1e-3), _posture(robot))
+    cls = FrictionlessForceResidual if kind == "force" else FrictionlessMomentResidual
+    task = cls(UNEVEN, 3, fingers=(3, 4, 5))
+    active = tuple(range(6))
+    robot.update(state.q)
+
+    def ctx_at(eta):
+        return TaskContext.build(robot, state.q, eta, tuple(fingers), active, P_O, np.eye(3))
+
+    ctx = ctx_at(state.eta)
+    assert task.applicable(ctx)
+    v = task.compute(ctx)
+    assert v.sigma[0] > 0  # the contacts chosen for the grasp are not an equilibrium
+    h = 1e-6
+    for i in active:
+        cols = ctx.xi_columns(i)
+        for k, col in enumerate(cols):
+            if col < 0:
+                continue
+            e = np.zeros_like(state.eta)
+            e[i, k] = h
+            fd = (
+                task.compute(ctx_at(state.eta + e)).sigma[0]
+                - task.compute(ctx_at(state.eta - e)).sigma[0]
+            ) / (2 * h)
+            assert v.J[0, col] == pytest.approx(fd, rel=1e-6, abs=1e-9)
+    for i in (0, 1, 2):  # soft fingers: no chart columns (their contact points are fixed)
+        assert (ctx.xi_columns(i) < 0).all()
+    from hqp_dex.exceptions import ModelError
+
+    with pytest.raises(ModelError, match="distinct"):
+        cls(UNEVEN, 3, fingers=(3, 3, 4))

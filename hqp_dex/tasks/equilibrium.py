@@ -6,15 +6,20 @@
 ``J = f^T (df/dzeta) (dzeta/dq~)`` and ``J = m^T (dm/dzeta) (dzeta/dq~)``: the first factor comes
 from the CasADi chart and normals (built once), ``dzeta/dq~`` selects the passive joints that are
 chart coordinates (the contact points of frictional tips are constant, so their columns vanish).
-Desired value 0. The tasks apply only while every finger is in the grasp.
+Desired value 0. The tasks apply only while every finger is in the grasp. ``fingers`` chooses
+which fingers' contacts enter (default: the first ``n_fingers``), e.g. the three frictionless
+tips of one hand while the other hand holds the object.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import casadi as ca
 import numpy as np
 
 from hqp_dex.contact.equilibrium import equilibrium_force_moment
+from hqp_dex.exceptions import ModelError
 from hqp_dex.surfaces.surface import Surface
 from hqp_dex.symbolic import BufferedFunction, dense_function
 from hqp_dex.tasks.task import Task, TaskContext, TaskValue
@@ -33,10 +38,18 @@ class _EquilibriumResidual(Task):
         name: str,
         gain: float = 1.0,
         max_rate: float | None = None,
+        fingers: Sequence[int] | None = None,
     ) -> None:
         super().__init__(name, 1, gain=gain, max_rate=max_rate)
         self.surface = surface
         self.n_fingers = int(n_fingers)
+        idx = tuple(range(self.n_fingers)) if fingers is None else tuple(int(i) for i in fingers)
+        if len(idx) != self.n_fingers or len(set(idx)) != len(idx) or min(idx, default=0) < 0:
+            raise ModelError(
+                f"{name}: expected {self.n_fingers} distinct non-negative finger indices but got "
+                f"{list(idx)}"
+            )
+        self.fingers = idx
         dx = surface.dim_xi
         z = ca.SX.sym("zeta", self.n_fingers * dx)
         f, m = equilibrium_force_moment(
@@ -57,9 +70,9 @@ class _EquilibriumResidual(Task):
     def applicable(self, ctx: TaskContext) -> bool:
         """Every finger in the grasp with a settled contact, and at least one contact point
         free to slide."""
-        if not all(ctx.is_settled(i) for i in range(self.n_fingers)):
+        if not all(ctx.is_settled(i) for i in self.fingers):
             return False
-        return any(bool((ctx.xi_columns(i) >= 0).any()) for i in range(self.n_fingers))
+        return any(bool((ctx.xi_columns(i) >= 0).any()) for i in self.fingers)
 
     def evaluate(self, zeta: np.ndarray) -> tuple[float, np.ndarray]:
         """``(eps, d eps / d zeta)`` for contact points ``zeta`` ``(N dim_xi,)``."""
@@ -70,12 +83,12 @@ class _EquilibriumResidual(Task):
 
     def compute(self, ctx: TaskContext) -> TaskValue:
         dx = self.surface.dim_xi
-        eps, grad = self.evaluate(ctx.eta[:, :dx].ravel())
+        eps, grad = self.evaluate(ctx.eta[list(self.fingers), :dx].ravel())
         J = np.zeros((1, ctx.n))
-        for i in range(self.n_fingers):
+        for a, i in enumerate(self.fingers):
             for k, col in enumerate(ctx.xi_columns(i)):
                 if col >= 0:
-                    J[0, col] += grad[i * dx + k]
+                    J[0, col] += grad[a * dx + k]
         return TaskValue(np.array([eps]), J)
 
 
@@ -93,8 +106,11 @@ class FrictionlessForceResidual(_EquilibriumResidual):
         name: str = "eps_f",
         gain: float = 1.0,
         max_rate: float | None = None,
+        fingers: Sequence[int] | None = None,
     ) -> None:
-        super().__init__(surface, n_fingers, name=name, gain=gain, max_rate=max_rate)
+        super().__init__(
+            surface, n_fingers, name=name, gain=gain, max_rate=max_rate, fingers=fingers
+        )
 
 
 class FrictionlessMomentResidual(_EquilibriumResidual):
@@ -111,5 +127,8 @@ class FrictionlessMomentResidual(_EquilibriumResidual):
         name: str = "eps_m",
         gain: float = 1.0,
         max_rate: float | None = None,
+        fingers: Sequence[int] | None = None,
     ) -> None:
-        super().__init__(surface, n_fingers, name=name, gain=gain, max_rate=max_rate)
+        super().__init__(
+            surface, n_fingers, name=name, gain=gain, max_rate=max_rate, fingers=fingers
+        )
