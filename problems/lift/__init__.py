@@ -69,7 +69,7 @@ class LiftScenario(LiftSystem, GraspScenario):
         from hqp_dex.sim.render import generic_figures, render_figures
 
         specs = generic_figures(record, self.robot, self.surface)
-        specs.append(("lift.png", "hqp_dex.problems.lift.summary:plot_lift", (self, record)))
+        specs.append(("lift.png", "hqp_dex.problems.lift.figures:plot_lift", (self, record)))
         return render_figures(specs, directory)  # matplotlib: only where they are drawn
 
     def describe(self) -> str:
