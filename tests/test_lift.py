@@ -134,3 +134,11 @@ def test_the_lift_file_is_validated(lift, repo_tmp):
     bad.write_text(LIFT_FILE.read_text().replace('end = "4.5 s"', 'end = "9 s"'))
     with pytest.raises(ScenarioError, match=r"motion\.end"):
         LiftScenario.load(bad)
+
+
+def test_figures_of_a_run_are_written(lift, lift_runs, repo_tmp):
+    """The lift's figures (the generic ones and its own) are drawn from a run's record."""
+    paths = lift.figures(lift_runs["projection"], repo_tmp / "lift_figures")
+    names = {p.name for p in paths}
+    assert {"snapshots.png", "pose_errors.png", "force_errors.png", "lift.png"} <= names
+    assert all(p.stat().st_size > 10_000 for p in paths)
