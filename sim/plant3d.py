@@ -43,7 +43,7 @@ from hqp_dex._validation import as_array
 from hqp_dex.exceptions import ConvergenceError, ModelError, NonFiniteError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.sim.contact import ForceSensor, TipContact
-from hqp_dex.spaces import rotation_matrix, rotation_vector, skew
+from hqp_dex.spaces import rotation_matrix, rotation_vector
 from hqp_dex.surfaces.surface import Surface
 
 FloatArray = NDArray[np.float64]
@@ -57,6 +57,13 @@ __all__ = [
 ]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a x b`` of two 3-vectors (``np.cross`` costs ~10 us of argument handling)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def quaternion_matrix(quat: ArrayLike) -> FloatArray:
@@ -398,7 +405,7 @@ class SpatialPlant:
                 continue
             J6 = pin.getFrameJacobian(model, data, fid, _LWA)
             r_of = o_f - p_o
-            v_rel = J6[:3] @ v - (vo + np.cross(wo, r_of))
+            v_rel = J6[:3] @ v - (vo + _cross(wo, r_of))
             f_n = pad.stiffness * (pad.rest_length - dist) - pad.damping * float(nrm @ v_rel)
             if f_n <= 0.0:
                 continue  # the pad never pulls
@@ -425,10 +432,10 @@ class SpatialPlant:
                 if abs(m_n) > lim_r:
                     m_n = math.copysign(lim_r, m_n)
                     twisting = True
-            Jp = J6[:3] - skew(c_w - o_f) @ J6[3:]
-            tau_ext += Jp.T @ F + J6[3:].T @ (m_n * nrm)
+            # the point Jacobian J_v - [c - o_f]x J_w, applied to F: J_v^T F + J_w^T ((c - o_f) x F)
+            tau_ext += J6[:3].T @ F + J6[3:].T @ (_cross(c_w - o_f, F) + m_n * nrm)
             F_obj -= F
-            M_obj -= np.cross(c_w - p_o, F) + m_n * nrm
+            M_obj -= _cross(c_w - p_o, F) + m_n * nrm
             if record:
                 cs.in_contact[i], cs.slipping[i], cs.twisting[i] = True, slipping, twisting
                 cs.force_normal[i], cs.force_tangential[i], cs.torsion[i] = f_n, f_t, m_n
@@ -451,7 +458,7 @@ class SpatialPlant:
         dx[self._iv] = pin.aba(model, data, q, v, tau + tau_ext)
         dx[2 * n + 7 : 2 * n + 10] = self.gravity + F_obj / self.obj.mass
         I_w = R @ self.obj.inertia @ R.T
-        dx[2 * n + 10 :] = np.linalg.solve(I_w, M_obj - np.cross(wo, I_w @ wo))
+        dx[2 * n + 10 :] = np.linalg.solve(I_w, M_obj - _cross(wo, I_w @ wo))
         return dx
 
     def _post_step(self) -> None:
