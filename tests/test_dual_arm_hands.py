@@ -156,6 +156,8 @@ def test_spatial_force_plan_balances_the_object():
     )
     np.testing.assert_allclose(plan.normal, 8.0, atol=1e-12)
     np.testing.assert_allclose(plan.tangential, 9.81 * 0.5 / 2, atol=1e-12)
+    # on the object, each finger's tangential force carries half the weight upwards
+    np.testing.assert_allclose(plan.tangential_vectors, [[0, 0, 9.81 * 0.25]] * 2, atol=1e-12)
     assert plan.friction_demand == pytest.approx(9.81 * 0.5 / 16.0)
     assert plan.residual <= 1e-12
 
@@ -166,7 +168,7 @@ def test_two_stage_controller_carries_the_object_in_3d():
     object (0.3 kg) against gravity and carry it 12 cm and 35 deg in 1.5 s after 0.25 s at
     rest: no contact is lost, the plan stays inside the friction cones, and the object stays
     within 2 mm and 1 deg of its trajectory (the issue's bound for the carried object;
-    measured 1.65 mm and 0.70 deg)."""
+    measured 0.61 mm and 0.66 deg, with the plan's tangential forces fed forward)."""
     from hqp_dex.control.force_planner import plan_holding_forces_spatial
     from hqp_dex.control.force_position import ForcePositionGains
     from hqp_dex.control.two_stage import ControllerConfig, TwoStageController
@@ -270,3 +272,30 @@ def test_equilibrium_residuals_of_one_hand_in_3d(robot, kind):
 
     with pytest.raises(ModelError, match="distinct"):
         cls(UNEVEN, 3, fingers=(3, 3, 4))
+
+
+def test_second_stage_in_3d_fused_equals_pinocchio(rng):
+    """Eq. (16) on the 41-joint system with spatial tangential feedforward (world vectors):
+    the fused function (CasADi VM) equals the Pinocchio evaluation."""
+    from hqp_dex.control.force_position import ForcePositionGains, ParallelForcePosition
+
+    robot = build_dual_arm_hands()
+    tips = list(robot.finger_frames)
+    ref = ParallelForcePosition(robot, tips, ForcePositionGains())
+    fused = ParallelForcePosition(robot, tips, ForcePositionGains())
+    fused.use_backend("vm")
+    n, N = robot.nq, len(tips)
+    for _ in range(3):
+        q = _posture(robot) + rng.normal(scale=0.1, size=n)
+        normals = rng.normal(size=(N, 3))
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        tangential = rng.normal(size=(N, 3))
+        tangential -= np.sum(tangential * normals, axis=1, keepdims=True) * normals
+        args = (
+            q, rng.normal(size=n), q + rng.normal(scale=0.01, size=n), rng.uniform(0, 5, N),
+            rng.uniform(0, 5, N), normals, rng.random(N) > 0.3, 2e-3,
+        )  # fmt: skip
+        kw = {"tangential_desired": tangential, "q_dot_d": rng.normal(size=n)}
+        a, b = fused.torques(*args, **kw), ref.torques(*args, **kw)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, np.abs(b).max()))
+        np.testing.assert_allclose(fused.integral, ref.integral, rtol=0, atol=1e-12)

@@ -39,12 +39,15 @@ class HoldingForcePlan:
         tangential: Tangential forces friction must provide [N], ``(h,)``.
         friction_demand: ``max |t_i| / f_i`` (must stay below the friction coefficient).
         residual: Norm of the wrench left unbalanced (non-zero only when ``f_min`` binds).
+        tangential_vectors: (Spatial plan only) the tangential forces on the object as world
+            vectors [N], ``(h, 3)``; ``None`` for the planar plan.
     """
 
     normal: FloatArray
     tangential: FloatArray
     friction_demand: float
     residual: float
+    tangential_vectors: FloatArray | None = None
 
 
 def plan_holding_forces(
@@ -153,10 +156,16 @@ def plan_holding_forces_spatial(
     fn = np.maximum(x[is_n], f_min)
     x[is_n] = fn
     ft = np.zeros(h)
+    vectors = np.zeros((h, 3))
     for i in range(h):
         sel = [k for k, (j, kind) in enumerate(owner) if j == i and kind == "t"]
         ft[i] = float(np.linalg.norm(x[sel]))
+        vectors[i] = A[:3, sel] @ x[sel]
     demand = float(np.max(ft / np.maximum(fn, 1e-12))) if h else 0.0
     return HoldingForcePlan(
-        normal=fn, tangential=ft, friction_demand=demand, residual=float(np.linalg.norm(A @ x - b))
+        normal=fn,
+        tangential=ft,
+        friction_demand=demand,
+        residual=float(np.linalg.norm(A @ x - b)),
+        tangential_vectors=vectors,
     )

@@ -131,7 +131,10 @@ class ParallelForcePosition:
         normals = ca.SX.sym("normals", N, d)
         fc, integral = ca.SX.sym("force_controlled", N), ca.SX.sym("integral", N)
         P = ca.SX.sym("integral_projector", N, N)
-        f_t, dt = ca.SX.sym("tangential_desired", N), ca.SX.sym("dt")
+        f_t = (
+            ca.SX.sym("tangential_desired", N) if d == 2 else ca.SX.sym("tangential_desired", N, d)
+        )
+        dt = ca.SX.sym("dt")
         at_q = ca.Function("at_q", [q], [e for f in frames for e in kin.placement(f)])
 
         def poses(x: ca.SX) -> dict[str, tuple[ca.SX, ca.SX]]:
@@ -159,6 +162,8 @@ class ParallelForcePosition:
             f_ff = f_d[i] * inward
             if d == 2:
                 f_ff = f_ff + f_t[i] * robot.space.cross_matrix(normals[i, :]).T  # t_i
+            else:
+                f_ff = f_ff + f_t[i, :].T  # the planned tangential force, a world vector
             on = fc[i] > 0.5
             F = F + ca.if_else(
                 on, f_ff + (g.k_F * df_all[i] + g.k_I * integral_next[i]) * inward, 0.0
@@ -227,8 +232,9 @@ class ParallelForcePosition:
             integral_projector: Optional ``(N, N)`` matrix applied to the vector of force
                 errors before it is integrated (default: identity, eq. 16 as printed); see
                 :class:`~hqp_dex.control.two_stage.TwoStageController` for its use.
-            tangential_desired: Optional planned tangential forces [N], ``(N,)``, along
-                ``t_i = (-n_y, n_x)`` (planar), added to the feedforward ``f_di``.
+            tangential_desired: Optional planned tangential forces [N], added to the
+                feedforward ``f_di``: planar ``(N,)`` along ``t_i = (-n_y, n_x)``, spatial
+                ``(N, 3)`` world vectors in each contact's tangent plane.
             q_dot_d: Optional reference joint velocities [rad/s] (the first stage's): the
                 damping then acts on the velocity error ``q_dot_d - q_dot`` (eq. 16 as printed:
                 ``q_dot_d = 0``), which removes the lag of a pure damper on moving references.
@@ -250,7 +256,7 @@ class ParallelForcePosition:
             inp[8][:] = force_controlled
             inp[9][:] = self.integral
             inp[10][:] = self._eye if integral_projector is None else integral_projector
-            inp[11][:] = self._zero_n if tangential_desired is None else tangential_desired
+            inp[11][:] = 0.0 if tangential_desired is None else tangential_desired
             inp[12][0] = dt
             fused.eval()
             self.integral[:] = fused.outputs[1]
@@ -292,6 +298,8 @@ class ParallelForcePosition:
                 f_ff = f_desired[i] * inward
                 if tangential_desired is not None and d == 2:
                     f_ff = f_ff + tangential_desired[i] * np.array([-normals[i, 1], normals[i, 0]])
+                elif tangential_desired is not None:
+                    f_ff = f_ff + tangential_desired[i]
                 F = F + f_ff + (g.k_F * df + g.k_I * self.integral[i]) * inward
             jj = self.finger_joints[i]
             J6 = pin.getFrameJacobian(model, data, fid, lwa)

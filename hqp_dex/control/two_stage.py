@@ -239,7 +239,8 @@ class TwoStageController:
         self.R_d = np.eye(d)
         self.v_od = np.zeros(self.space.dim_twist)
         self.force_desired = self.nominal.copy()
-        self.tangential_desired = np.zeros(self.N)
+        # planned tangential forces: along t_i (planar), world vectors (spatial)
+        self.tangential_desired = np.zeros(self.N if robot.space.is_planar else (self.N, 3))
         self.in_grasp = np.zeros(self.N, dtype=bool)
         self.mode = self._initial_modes()
         self.holders: tuple[int, ...] = self.holding
@@ -683,6 +684,8 @@ class TwoStageController:
                 self._points[h], self._normals[h], self.p_d, nominal[h],
                 np.concatenate([F, M]), soft=soft, f_min=self._f_min[h],
             )  # fmt: skip
+            if plan.tangential_vectors is not None:  # forces on the object, as in the plane
+                self.tangential_desired[h] = plan.tangential_vectors
         self.force_desired[h] = plan.normal
         self._demand = plan.friction_demand
 
