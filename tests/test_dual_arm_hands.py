@@ -299,3 +299,79 @@ def test_second_stage_in_3d_fused_equals_pinocchio(rng):
         a, b = fused.torques(*args, **kw), ref.torques(*args, **kw)
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, np.abs(b).max()))
         np.testing.assert_allclose(fused.integral, ref.integral, rtol=0, atol=1e-12)
+
+
+def test_hand_2_approaches_and_touches_while_hand_1_holds():
+    """The approach of the handover's second phase: hand 1 holds the uneven object with three
+    soft fingers (nominal grip 25 N), hand 2's three frictionless tips start 7-8 cm away and
+    approach their contact points (the approach task with a 1 cm guard at 1 cm/s); each joins
+    the grasp on touch with under 1.5 N, hand 1 loses no contact, and the object stays within
+    0.5 mm of its pose (measured: the plant's forces 0.83-0.93 N when each joined, all by
+    2.19 s; 0.36 mm)."""
+    from hqp_dex.contact import GraspState
+    from hqp_dex.control.force_planner import plan_holding_forces_spatial
+    from hqp_dex.control.force_position import ForcePositionGains
+    from hqp_dex.control.two_stage import ControllerConfig, TwoStageController
+    from hqp_dex.sim.plant3d import SpatialObject, SpatialPlant, SpatialTip
+
+    robot = build_dual_arm_hands(rotor_inertia=0.05)
+    names = list(robot.finger_frames)
+    pad, m = SoftPad(), 0.3
+    nominal = np.array([25.0] * 3 + [0.5] * 3)
+    contacts = PHASES["hand 2 joins"]
+    fingers = [ExtendedFinger(f, UNEVEN, contacts[f], pad) for f in names]
+    xi = np.array([XI[f] for f in names])
+    weight = np.array([0.0, 0.0, -9.81 * m, 0.0, 0.0, 0.0])
+    hand1 = GraspSystem(robot, fingers[:3])
+    st1 = hand1.solve_grasp(P_O, np.eye(3), xi[:3], np.full(3, 2e-4), _posture(robot))
+    for _ in range(3):
+        k0 = hand1.evaluate(st1)
+        plan = plan_holding_forces_spatial(
+            k0.contact_points, k0.normals, P_O, nominal[:3], weight, soft=np.ones(3, bool),
+            f_min=2.0,
+        )  # fmt: skip
+        dl = np.array([pad.compression_for_force(f) for f in plan.normal])
+        st1 = hand1.solve_grasp(P_O, np.eye(3), xi[:3], dl, st1.q)
+    # hand 2 placed with its pads 3 cm short of the surface
+    hand2 = GraspSystem(robot, fingers[3:])
+    st2 = hand2.solve_grasp(P_O, np.eye(3), xi[3:], np.full(3, -0.03), st1.q, q_ref=st1.q)
+    q0 = st1.q.copy()
+    left = [j for j, n in enumerate(robot.joint_names) if n.startswith("l_")]
+    q0[left] = st2.q[left]
+    eta = np.zeros((6, 5))
+    eta[:3] = st1.eta
+    reference = GraspState(q0, eta, np.concatenate([dl, np.zeros(3)]))
+    obj = SpatialObject(UNEVEN, m, m * 4e-3 * np.eye(3))
+    tips = [
+        SpatialTip(f, pad, friction=0.8, torsion_friction=5e-3)
+        if f[0] == "r"
+        else SpatialTip(f, pad)
+        for f in names
+    ]
+    plant = SpatialPlant(robot, obj, tips)
+    plant.reset(q0, P_O, np.eye(3))
+    config = ControllerConfig(
+        guard_distance=0.01,
+        contact_speed=1e-2,
+        velocity_feedforward=True,
+        acceleration_feedforward=True,
+        weight_passive=10.0,
+        gains=ForcePositionGains(k_P=1e4, trunk_kp=4000.0, trunk_kd=40.0),
+    )
+    ctrl = TwoStageController(
+        robot, fingers, holding=(0, 1, 2), object_mass=m, gravity=[0.0, 0.0, -9.81],
+        nominal_forces=nominal, approach_xi=xi, config=config,
+    )  # fmt: skip
+    ctrl.reset(reference, P_O, np.eye(3), np.concatenate([plan.normal, np.zeros(3)]))
+    dt, worst, joined = 2e-3, 0.0, {}
+    for k in range(round(2.3 / dt)):
+        tau, info = ctrl.tick(plant.q.copy(), plant.v.copy(), plant.measure_normal_forces(), dt)
+        plant.step(tau, dt)
+        for e in info.events:
+            if e.kind == "contact":
+                joined[e.task] = float(plant.contacts().force_normal[int(e.task[1:]) - 1])
+        assert plant.contacts().in_contact[:3].all(), f"hand 1 lost a contact at {k * dt:.3f} s"
+        worst = max(worst, float(np.linalg.norm(plant.object_pose[0] - P_O)))
+    assert info.in_grasp.all() and set(joined) == {"f4", "f5", "f6"}
+    assert max(joined.values()) <= 1.5
+    assert worst <= 5e-4
