@@ -24,11 +24,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from hqp_dex.contact.pad import SoftPad
-from hqp_dex.exceptions import ModelError
+from hqp_dex.exceptions import ConvergenceError, ModelError
 
-__all__ = ["ForceSensor", "TipContact"]
+__all__ = ["ForceSensor", "TipContact", "warm_closest_point"]
 
 
 @dataclass(frozen=True)
@@ -87,3 +91,36 @@ class ForceSensor:
                 f"force sensor: delay should be a non-negative integer of steps but got "
                 f"{self.delay!r}"
             )
+
+
+def warm_closest_point(
+    surface: Any,
+    projector: Any,
+    xi0: NDArray[np.float64],
+    p: NDArray[np.float64],
+    *,
+    robust: bool = False,
+    accept: float = 1e-10,
+    tol: float = 1e-12,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
+    """The closest point of the object-frame point ``p`` on ``surface``, as a plant finds it
+    every step: the surface's warm-started Newton steps (``projector``,
+    :meth:`~hqp_dex.surfaces.Surface.projector`) from the last point ``xi0``, accepted when
+    their residual is at most ``accept`` [m]; else (or with ``robust``) its robust search to
+    ``tol`` [m], from ``xi0`` and then from sampled starts.
+
+    Returns:
+        Chart coordinates, point [m], outward normal and signed distance [m] (object frame).
+    """
+    if not robust:
+        projector.inputs[0][:] = xi0
+        projector.inputs[1][:] = p
+        projector.eval()
+        xi, c, n, sd, r = projector.outputs
+        if r[0] <= accept:
+            return xi.copy(), c.copy(), n.copy(), float(sd[0])
+    try:
+        cp = surface.closest_point(p, None if robust else xi0, tol=tol)
+    except ConvergenceError:
+        cp = surface.closest_point(p, tol=tol)
+    return cp.xi, cp.point, cp.normal, cp.signed_distance

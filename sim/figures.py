@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from pathlib import Path
 
 import matplotlib
 
@@ -19,7 +18,7 @@ from numpy.typing import NDArray
 
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.sim.record import RunRecord
-from hqp_dex.sim.render import FigureSpec, generic_figures, render_figures
+from hqp_dex.sim.render import save_figures
 from hqp_dex.surfaces.surface import Surface
 
 FloatArray = NDArray[np.float64]
@@ -148,20 +147,3 @@ def plot_task_stack(record: RunRecord) -> plt.Figure:
     ax.set(xlabel="t [s]", title="stack of tasks: transition gain rho (white: out of the stack)")
     fig.tight_layout()
     return fig
-
-
-def save_figures(
-    record: RunRecord,
-    robot: RobotModel,
-    surface: Surface,
-    directory: str | Path,
-    extra: Sequence[FigureSpec] = (),
-    *,
-    workers: int | None = None,
-) -> list[Path]:
-    """Write the generic figures of a run (:func:`~hqp_dex.sim.render.generic_figures`), then
-    the scenario's ``extra`` ones, by :func:`~hqp_dex.sim.render.render_figures` (in parallel worker
-    processes where the platform forks); their paths."""
-    return render_figures(
-        [*generic_figures(record, robot, surface), *extra], directory, workers=workers
-    )

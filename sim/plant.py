@@ -23,9 +23,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
 from hqp_dex.codegen.backend import LOOP_BACKENDS, check_backend
-from hqp_dex.exceptions import ConvergenceError, ModelError
+from hqp_dex.exceptions import ModelError
 from hqp_dex.robots.robot import RobotModel
-from hqp_dex.sim.contact import ForceSensor, TipContact
+from hqp_dex.sim.contact import ForceSensor, TipContact, warm_closest_point
 from hqp_dex.surfaces.surface import Surface
 from hqp_dex.symbolic import BufferedFunction
 
@@ -429,22 +429,16 @@ class Plant:
     ) -> tuple[FloatArray, FloatArray, FloatArray, float, FloatArray]:
         """Closest point of the object-frame point ``p_loc`` for tip ``i``: chart coordinates,
         point, normal, signed distance and unit tangent (all in the object frame)."""
-        surf = self.obj.surface  # type: ignore[union-attr]
-        if not robust:
-            proj = self._projector
-            proj.inputs[0][:] = self._xi[i]
-            proj.inputs[1][:] = p_loc
-            proj.eval()
-            xi, c, n, s, r = proj.outputs
-            if r[0] <= 1e-10:
-                # planar Gauss frame [n, t]: t is n rotated by +90 deg
-                return xi.copy(), c.copy(), n.copy(), float(s[0]), np.array([-n[1], n[0]])
-        try:
-            cp = surf.closest_point(p_loc, None if robust else self._xi[i])
-        except ConvergenceError:
-            cp = surf.closest_point(p_loc)
-        n = cp.normal
-        return cp.xi, cp.point, n, cp.signed_distance, np.array([-n[1], n[0]])
+        xi, c, n, s = warm_closest_point(
+            self.obj.surface,  # type: ignore[union-attr]
+            self._projector,
+            self._xi[i],
+            p_loc,
+            robust=robust,
+            accept=RESIDUAL_TOL,
+        )
+        # planar Gauss frame [n, t]: t is n rotated by +90 deg
+        return xi, c, n, s, np.array([-n[1], n[0]])
 
     def _deriv(self, x: FloatArray, tau: FloatArray, record: bool = False) -> FloatArray:
         """State derivative; with ``record`` also store the contact quantities (and skip the

@@ -40,9 +40,10 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
-from hqp_dex.exceptions import ConvergenceError, ModelError, NonFiniteError
+from hqp_dex.exceptions import ModelError, NonFiniteError
 from hqp_dex.robots.robot import RobotModel
-from hqp_dex.sim.contact import ForceSensor, TipContact
+from hqp_dex.sim.contact import ForceSensor, TipContact, warm_closest_point
+from hqp_dex.sim.plant import RESIDUAL_TOL
 from hqp_dex.spaces import rotation_matrix, rotation_vector
 from hqp_dex.surfaces.surface import Surface
 
@@ -67,24 +68,16 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def quaternion_matrix(quat: ArrayLike) -> FloatArray:
-    """Rotation matrix ``(3, 3)`` of a unit quaternion ``(w, x, y, z)``."""
+    """Rotation matrix ``(3, 3)`` of a unit quaternion ``(w, x, y, z)`` (Pinocchio's)."""
     w, x, y, z = (float(c) for c in np.asarray(quat, dtype=np.float64))
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return np.array(pin.Quaternion(w, x, y, z).toRotationMatrix())
 
 
 def _quaternion_of(R: FloatArray) -> FloatArray:
-    """Unit quaternion ``(w, x, y, z)`` of a rotation matrix (``w >= 0``)."""
-    rv = rotation_vector(R)
-    th = float(np.linalg.norm(rv))
-    if th < 1e-300:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    return np.concatenate([[math.cos(th / 2)], math.sin(th / 2) * rv / th])
+    """Unit quaternion ``(w, x, y, z)`` of a rotation matrix (Pinocchio's, ``w >= 0``)."""
+    qt = pin.Quaternion(np.asarray(R, dtype=np.float64))
+    out = np.array([qt.w, qt.x, qt.y, qt.z])
+    return -out if out[0] < 0 else out
 
 
 @dataclass(frozen=True)
@@ -357,23 +350,18 @@ class SpatialPlant:
     def _project(
         self, p_loc: FloatArray, i: int, robust: bool = False
     ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
-        """Closest point of the object-frame point ``p_loc`` for tip ``i`` (chart coordinates,
-        point, normal, signed distance; object frame): four Newton steps warm-started at the
-        last step's point, accepted below a residual of 1e-10 m, else the robust search."""
-        if not robust:
-            proj = self._projector
-            proj.inputs[0][:] = self._xi[i]
-            proj.inputs[1][:] = p_loc
-            proj.eval()
-            xi, c, n, sd, r = proj.outputs
-            if r[0] <= 1e-10:
-                return xi.copy(), c.copy(), n.copy(), float(sd[0])
-        surf = self.obj.surface
-        try:
-            cp = surf.closest_point(p_loc, None if robust else self._xi[i], tol=1e-10)
-        except ConvergenceError:
-            cp = surf.closest_point(p_loc, tol=1e-10)
-        return cp.xi, cp.point, cp.normal, cp.signed_distance
+        """Closest point of the object-frame point ``p_loc`` for tip ``i``
+        (:func:`~hqp_dex.sim.contact.warm_closest_point`; its robust search to the same
+        tolerance as the warm start's acceptance)."""
+        return warm_closest_point(
+            self.obj.surface,
+            self._projector,
+            self._xi[i],
+            p_loc,
+            robust=robust,
+            accept=RESIDUAL_TOL,
+            tol=RESIDUAL_TOL,
+        )
 
     def _deriv(self, x: FloatArray, tau: FloatArray, record: bool = False) -> FloatArray:
         n = self.nq
@@ -467,8 +455,7 @@ class SpatialPlant:
         cs = self._contact
         self._history.append(cs.force_normal.copy())
         del self._history[: max(0, len(self._history) - self.sensor.delay - 1)]
-        p_o, R = self.object_pose
-        pin.framesForwardKinematics(self._model, self._data, self.q)
+        p_o, R = self.object_pose  # the record pass placed the frames at this state
         for i, (tip, fid) in enumerate(zip(self.tips, self._fids, strict=True)):
             if not tip.frictional:
                 continue

@@ -23,7 +23,7 @@ from typing import Any
 
 from hqp_dex.exceptions import InvalidArgumentError
 
-__all__ = ["FigureSpec", "default_workers", "generic_figures", "render_figures"]
+__all__ = ["FigureSpec", "default_workers", "generic_figures", "render_figures", "save_figures"]
 
 #: ``(file name, "module:function", arguments)``: the function returns a matplotlib figure.
 FigureSpec = tuple[str, str, tuple[Any, ...]]
@@ -119,3 +119,19 @@ def render_figures(
             return [Path(p) for p in pool.map(_draw, range(len(specs)), chunksize=1)]
     finally:
         _JOB = None
+
+
+def save_figures(
+    record: Any,
+    robot: Any,
+    surface: Any,
+    directory: str | Path,
+    extra: Sequence[FigureSpec] = (),
+    *,
+    workers: int | None = None,
+) -> list[Path]:
+    """Write the generic figures of a run (:func:`generic_figures`), then a scenario's
+    ``extra`` ones, by :func:`render_figures`; their paths."""
+    return render_figures(
+        [*generic_figures(record, robot, surface), *extra], directory, workers=workers
+    )

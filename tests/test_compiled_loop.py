@@ -385,7 +385,7 @@ def test_fused_cost_sum_is_eqs_18_19(exchange, rng, backend):
     ref, fused = WeightedCostSum(limits), WeightedCostSum(limits)
     fused.use_backend(robot, backend)
     other = RobotModel(robot.model, robot.space, robot.finger_frames, robot.palm_frames)
-    near = beyond = inside = 0
+    near = beyond = 0
     for _ in range(40):
         q = rng.uniform(-1.2, 1.2, robot.nq)
         c_ref, g_ref = ref.value_and_gradient(robot, q)
@@ -399,8 +399,8 @@ def test_fused_cost_sum_is_eqs_18_19(exchange, rng, backend):
     q = np.full(robot.nq, 0.1)  # inside every safe range: no joint-limit cost
     c0 = WeightedCostSum(limits[:2])
     c0.use_backend(robot, backend)
-    inside = c0.value_and_gradient(robot, q)
-    assert inside[0] == 0.0 and not inside[1].any()
+    C_in, g_in = c0.value_and_gradient(robot, q)
+    assert C_in == 0.0 and not g_in.any()
     assert near >= 10 and beyond >= 20  # both branches of eqs. (33)-(35) exercised
     # joint limits (psi = q): the gradient is the derivative of the cost
     jl = WeightedCostSum(limits[:2])

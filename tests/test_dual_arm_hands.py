@@ -100,6 +100,40 @@ def _quintic(s: float) -> tuple[float, float]:
     return 10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4
 
 
+#: The object of the closed-loop tests [kg] and the gains that keep the 41-joint system
+#: stable under RK4 at 2 ms with geared joints (``rotor_inertia=0.05``).
+MASS = 0.3
+CLOSED_LOOP = {
+    "velocity_feedforward": True,
+    "acceleration_feedforward": True,
+    "weight_passive": 10.0,
+}
+GAINS_3D = {"k_P": 1e4, "trunk_kp": 4000.0, "trunk_kd": 40.0}
+
+
+def _hand_1_at_rest(robot, nominal: float):
+    """Hand 1's three soft fingers holding the object at ``P_O`` with the pads compressed for
+    the planned holding forces (``nominal`` grip [N]), so that the start is at rest: the grasp
+    state, the plan and the compressions."""
+    from hqp_dex.control.force_planner import plan_holding_forces_spatial
+
+    pad = SoftPad()
+    names = robot.finger_frames[:3]
+    system = GraspSystem(robot, [ExtendedFinger(f, UNEVEN, "soft_finger", pad) for f in names])
+    xi = np.array([XI[f] for f in names])
+    weight = np.array([0.0, 0.0, -9.81 * MASS, 0.0, 0.0, 0.0])
+    state = system.solve_grasp(P_O, np.eye(3), xi, np.full(3, 2e-4), _posture(robot))
+    for _ in range(3):
+        k0 = system.evaluate(state)
+        plan = plan_holding_forces_spatial(
+            k0.contact_points, k0.normals, P_O, np.full(3, nominal), weight,
+            soft=np.ones(3, bool), f_min=2.0,
+        )  # fmt: skip
+        dl = np.array([pad.compression_for_force(f) for f in plan.normal])
+        state = system.solve_grasp(P_O, np.eye(3), xi, dl, state.q)
+    return state, plan, dl
+
+
 def test_first_stage_carries_the_object_in_3d(robot):
     """Eq. (15) on the 41-joint system: hand 1's three soft fingers carry the uneven object
     along a translation of 12 cm and a rotation of 35 deg about a tilted axis in 1.5 s (the
@@ -169,7 +203,6 @@ def test_two_stage_controller_carries_the_object_in_3d():
     rest: no contact is lost, the plan stays inside the friction cones, and the object stays
     within 2 mm and 1 deg of its trajectory (the issue's bound for the carried object;
     measured 0.61 mm and 0.66 deg, with the plan's tangential forces fed forward)."""
-    from hqp_dex.control.force_planner import plan_holding_forces_spatial
     from hqp_dex.control.force_position import ForcePositionGains
     from hqp_dex.control.two_stage import ControllerConfig, TwoStageController
     from hqp_dex.sim.plant3d import SpatialObject, SpatialPlant, SpatialTip
@@ -177,19 +210,10 @@ def test_two_stage_controller_carries_the_object_in_3d():
 
     robot = build_dual_arm_hands(rotor_inertia=0.05)  # geared joints: stable at 2 ms
     names = ["r_f1", "r_f2", "r_f3"]
-    pad, m, nominal = SoftPad(), 0.3, np.full(3, 10.0)
+    pad, m, nominal = SoftPad(), MASS, np.full(3, 10.0)
     fingers = [ExtendedFinger(f, UNEVEN, "soft_finger", pad) for f in names]
-    system = GraspSystem(robot, fingers)
     xi = np.array([XI[f] for f in names])
-    weight = np.array([0.0, 0.0, -9.81 * m, 0.0, 0.0, 0.0])
-    state = system.solve_grasp(P_O, np.eye(3), xi, np.full(3, 2e-4), _posture(robot))
-    for _ in range(3):  # the pads compressed for the planned forces: the start is at rest
-        k0 = system.evaluate(state)
-        plan = plan_holding_forces_spatial(
-            k0.contact_points, k0.normals, P_O, nominal, weight, soft=np.ones(3, bool), f_min=2.0
-        )
-        dl = np.array([pad.compression_for_force(f) for f in plan.normal])
-        state = system.solve_grasp(P_O, np.eye(3), xi, dl, state.q)
+    state, plan, _ = _hand_1_at_rest(robot, 10.0)
     obj = SpatialObject(UNEVEN, m, m * 4e-3 * np.eye(3))
     tips = [SpatialTip(f, pad, friction=0.8, torsion_friction=5e-3) for f in names]
     plant = SpatialPlant(robot, obj, tips)
@@ -203,12 +227,7 @@ def test_two_stage_controller_carries_the_object_in_3d():
         v = np.concatenate([ds / T * dp, ds / T * angle * axis])
         return P_O + s * dp, rotation_matrix(s * angle * axis), v
 
-    config = ControllerConfig(
-        velocity_feedforward=True,
-        acceleration_feedforward=True,
-        weight_passive=10.0,
-        gains=ForcePositionGains(k_P=1e4, trunk_kp=4000.0, trunk_kd=40.0),
-    )
+    config = ControllerConfig(**CLOSED_LOOP, gains=ForcePositionGains(**GAINS_3D))
     ctrl = TwoStageController(
         robot, fingers, holding=(0, 1, 2), object_mass=m, gravity=[0.0, 0.0, -9.81],
         nominal_forces=nominal, approach_xi=xi, config=config, trajectory=trajectory,
@@ -309,29 +328,18 @@ def test_hand_2_approaches_and_touches_while_hand_1_holds():
     0.5 mm of its pose (measured: the plant's forces 0.83-0.93 N when each joined, all by
     2.19 s; 0.36 mm)."""
     from hqp_dex.contact import GraspState
-    from hqp_dex.control.force_planner import plan_holding_forces_spatial
     from hqp_dex.control.force_position import ForcePositionGains
     from hqp_dex.control.two_stage import ControllerConfig, TwoStageController
     from hqp_dex.sim.plant3d import SpatialObject, SpatialPlant, SpatialTip
 
     robot = build_dual_arm_hands(rotor_inertia=0.05)
     names = list(robot.finger_frames)
-    pad, m = SoftPad(), 0.3
+    pad, m = SoftPad(), MASS
     nominal = np.array([25.0] * 3 + [0.5] * 3)
     contacts = PHASES["hand 2 joins"]
     fingers = [ExtendedFinger(f, UNEVEN, contacts[f], pad) for f in names]
     xi = np.array([XI[f] for f in names])
-    weight = np.array([0.0, 0.0, -9.81 * m, 0.0, 0.0, 0.0])
-    hand1 = GraspSystem(robot, fingers[:3])
-    st1 = hand1.solve_grasp(P_O, np.eye(3), xi[:3], np.full(3, 2e-4), _posture(robot))
-    for _ in range(3):
-        k0 = hand1.evaluate(st1)
-        plan = plan_holding_forces_spatial(
-            k0.contact_points, k0.normals, P_O, nominal[:3], weight, soft=np.ones(3, bool),
-            f_min=2.0,
-        )  # fmt: skip
-        dl = np.array([pad.compression_for_force(f) for f in plan.normal])
-        st1 = hand1.solve_grasp(P_O, np.eye(3), xi[:3], dl, st1.q)
+    st1, plan, dl = _hand_1_at_rest(robot, 25.0)
     # hand 2 placed with its pads 3 cm short of the surface
     hand2 = GraspSystem(robot, fingers[3:])
     st2 = hand2.solve_grasp(P_O, np.eye(3), xi[3:], np.full(3, -0.03), st1.q, q_ref=st1.q)
@@ -353,10 +361,8 @@ def test_hand_2_approaches_and_touches_while_hand_1_holds():
     config = ControllerConfig(
         guard_distance=0.01,
         contact_speed=1e-2,
-        velocity_feedforward=True,
-        acceleration_feedforward=True,
-        weight_passive=10.0,
-        gains=ForcePositionGains(k_P=1e4, trunk_kp=4000.0, trunk_kd=40.0),
+        **CLOSED_LOOP,
+        gains=ForcePositionGains(**GAINS_3D),
     )
     ctrl = TwoStageController(
         robot, fingers, holding=(0, 1, 2), object_mass=m, gravity=[0.0, 0.0, -9.81],

@@ -23,10 +23,12 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
 
 import casadi as ca
+import numpy as np
 
 from hqp_dex.exceptions import CompileError, UnknownNameError
 from hqp_dex.symbolic import BufferedFunction
@@ -41,6 +43,7 @@ __all__ = [
     "check_backend",
     "compiled",
     "find_compiler",
+    "fused_buffers",
     "resolve_backend",
 ]
 
@@ -191,3 +194,22 @@ def buffered(function: ca.Function, backend: Backend) -> BufferedFunction:
     if backend not in BACKENDS:
         raise UnknownNameError("backend", str(backend), list(BACKENDS))
     return BufferedFunction(compiled(function) if backend == "c" else function)
+
+
+def fused_buffers(build: Callable[[], ca.Function], backend: str) -> BufferedFunction | None:
+    """The loop's form of a part with a fused function: ``None`` for ``"python"`` (the part
+    evaluates its Pinocchio/numpy reference), else ``build()`` evaluated by ``backend``
+    through preallocated buffers whose inputs are NaN until first written (so that a cache
+    keyed on the inputs never mistakes them for an evaluated point).
+
+    Raises:
+        UnknownNameError: an unknown backend.
+        CompileError: ``"c"`` without a working C compiler.
+    """
+    check_backend(backend)
+    if backend == "python":
+        return None
+    f = buffered(build(), backend)  # type: ignore[arg-type]
+    for x in f.inputs:
+        x[...] = np.nan
+    return f

@@ -96,6 +96,25 @@ def require_grasp_scene(scene: Any) -> None:
         )
 
 
+#: Units and layout notes of the inputs and outputs of the tasks' functions, by name.
+_TASK_UNITS = {
+    "zeta": "rad",
+    "q": "rad",
+    "p_o": "m",
+    "R_o": "-",
+    "eps": "-",
+    "grad": "per rad",
+    "w": "-",
+    "dw": "per rad",
+    "F": "-",
+    "dF_dq": "per rad",
+}
+_TASK_NOTES = {
+    "zeta": "the chart coordinates of the fingers, stacked",
+    "p_o": "the object pose the task is evaluated at (the desired one)",
+}
+
+
 def library_functions(
     scene: Any,
     prefix: str,
@@ -202,29 +221,14 @@ def library_functions(
         seen.add(fn.name())
         doc = (type(task).__doc__ or "").strip().splitlines()
         names_out = [fn.name_out(i) for i in range(fn.n_out())]
-        units = {
-            "zeta": "rad",
-            "q": "rad",
-            "p_o": "m",
-            "R_o": "-",
-            "eps": "-",
-            "grad": "per rad",
-            "w": "-",
-            "dw": "per rad",
-            "F": "-",
-            "dF_dq": "per rad",
-        }
+        names = (*names_out, *fn.name_in())
         out.append(
             LibraryFunction(
                 _renamed(fn, f"{prefix}_{c_identifier(fn.name()).replace(robot_id, '')}"),
                 f"The task {task.name!r}: {doc[0] if doc else type(task).__name__} Outputs "
                 f"{', '.join(names_out)}: the quantity the task is built on and its gradient.",
-                units={k: v for k, v in units.items() if k in (*names_out, *fn.name_in())},
-                notes={"zeta": "the chart coordinates of the fingers, stacked"}
-                if "zeta" in fn.name_in()
-                else {"p_o": "the object pose the task is evaluated at (the desired one)"}
-                if "p_o" in fn.name_in()
-                else {},
+                units={k: v for k, v in _TASK_UNITS.items() if k in names},
+                notes={k: v for k, v in _TASK_NOTES.items() if k in names},
             )
         )
     if limits:
@@ -418,10 +422,7 @@ def record_tick(
         "params": step_parameters(plant),
     }
     tasks = list(getattr(ctrl.resolver, "tasks", ()))
-    cost = getattr(ctrl.resolver, "cost", None)
-    limits: Sequence[Any] = tuple(
-        getattr(ctrl.resolver, "limits", None) or getattr(cost, "limits", None) or ()
-    )
+    limits = tuple(getattr(ctrl.resolver, "limits", ()))
     state = TickState(
         scenario=scene.name,
         controller=name,
@@ -434,7 +435,7 @@ def record_tick(
         second_stage=second_in,
         plant_step=plant_in,
     )
-    parts = {"tasks": tasks, "limits": tuple(limits), "second_stage": second, "plant": plant}
+    parts = {"tasks": tasks, "limits": limits, "second_stage": second, "plant": plant}
     return state, parts
 
 

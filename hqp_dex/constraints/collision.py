@@ -116,28 +116,27 @@ class FingerCollision(Limit):
             UnknownNameError: an unknown backend.
             CompileError: ``"c"`` without a working C compiler.
         """
+        from hqp_dex.codegen.backend import fused_buffers
+
+        self._fused = fused_buffers(lambda: self._distance_function(robot), backend)
+        self._fused_model = robot.model
+
+    def _distance_function(self, robot: RobotModel) -> Any:
+        """The distances and gradient rows of every couple as one CasADi function of ``q``."""
         import casadi as ca
 
-        from hqp_dex.codegen.backend import buffered, check_backend
         from hqp_dex.robots.symbolic import SymbolicKinematics
         from hqp_dex.symbolic import c_identifier, dense_function
 
-        check_backend(backend)
-        if backend == "python":
-            self._fused, self._fused_model = None, None
-            return
         kin = SymbolicKinematics(robot, self.frames)
         dist, rows = self.pair_expressions(kin)
-        f = dense_function(
+        return dense_function(
             f"finger_distances_{c_identifier(robot.name)}_{c_identifier(self.name)}",
             [kin.q],
             [ca.vertcat(*dist), ca.vertcat(*rows)],
             ["q"],
             ["d", "rows"],
         )
-        self._fused = buffered(f, backend)  # type: ignore[arg-type]
-        self._fused.inputs[0][:] = np.nan
-        self._fused_model = robot.model
 
     def cost_expression(self, kin: SymbolicKinematics) -> CostExpression:
         """``C_CA`` of eqs. (34)-(35) with ``psi`` the distances of all couples (those farther

@@ -103,7 +103,6 @@ class ParallelForcePosition:
         self.backend = "python"
         self._fused: BufferedFunction | None = None
         self._eye = np.eye(len(self.tips))
-        self._zero_n = np.zeros(len(self.tips))
 
     # ------------------------------------------------------------------ fused
 
@@ -194,10 +193,9 @@ class ParallelForcePosition:
             UnknownNameError: an unknown backend.
             CompileError: ``"c"`` without a working C compiler.
         """
-        from hqp_dex.codegen.backend import buffered, check_backend
+        from hqp_dex.codegen.backend import fused_buffers
 
-        check_backend(backend)
-        self._fused = None if backend == "python" else buffered(self.symbolic(), backend)  # type: ignore[arg-type]
+        self._fused = fused_buffers(self.symbolic, backend)
         self.backend = backend
 
     def reset(self) -> None:

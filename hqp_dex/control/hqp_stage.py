@@ -79,7 +79,13 @@ from numpy.typing import NDArray
 
 from hqp_dex.constraints.cost import Limit, WeightedCostSum
 from hqp_dex.control.redundancy import null_projector
-from hqp_dex.control.resolver import MainTask, ResolverTick, TaskEvent, unique_tasks
+from hqp_dex.control.resolver import (
+    MainTask,
+    ResolverTick,
+    TaskEvent,
+    switch_backend,
+    unique_tasks,
+)
 from hqp_dex.exceptions import ModelError, SolverError
 from hqp_dex.hqp import HierarchicalSolver, HierarchySolution, Level
 from hqp_dex.hqp.laws import pinv
@@ -325,6 +331,11 @@ class HQPStage:
     def _activation(self, key: str, t: float) -> float:
         tau = self._since.setdefault(key, t)
         return 1.0 - math.exp(-self.config.mu * max(t - tau, 0.0))
+
+    def use_backend(self, robot: RobotModel, backend: str) -> None:
+        """Evaluate the fused forms of the tasks and limits by ``backend``
+        (:func:`~hqp_dex.control.resolver.switch_backend`)."""
+        switch_backend(robot, backend, (*self.tasks, *self.limits))
 
     def reset(self) -> None:
         """Forget the transitions, the warm starts, the statistics and the event log (a new

@@ -56,6 +56,33 @@ RANK_TOL = 1e-9
 _potrf, _potrs = lapack.dpotrf, lapack.dpotrs
 
 
+def _gram_solve(J: FloatArray, JW: FloatArray, rhs: FloatArray) -> FloatArray | None:
+    """``(J W^-1 J^T)^-1 rhs`` for a non-empty ``J`` ``(m, n)`` and ``JW = J W^-1``: one division
+    for one row (``0`` for a row below ``RANK_TOL``), one LAPACK Cholesky solve for a
+    well-conditioned Gram matrix, ``None`` when it is rank deficient or ill-conditioned (the
+    truncated SVD of :func:`_svd_pinv` then)."""
+    A = JW @ J.T
+    scale = float(np.trace(A))
+    if A.shape[0] == 1:
+        a = float(A[0, 0])
+        if a > (RANK_TOL**2) * max(scale, 1e-300) and a > 0.0:
+            return rhs / a
+        return np.zeros_like(rhs)
+    L, info = _potrf(A, lower=1, clean=1)
+    if info == 0 and float(np.min(np.abs(np.diag(L)))) ** 2 > 1e-12 * max(scale, 1e-300):
+        return _potrs(L, rhs, lower=1)[0]
+    return None
+
+
+def _svd_pinv(J: FloatArray, w_inv: FloatArray | None) -> FloatArray:
+    """The (weighted) pseudo-inverse by the SVD truncated at ``RANK_TOL`` relative to ``J``."""
+    tol = RANK_TOL * max(float(np.linalg.norm(J)), 1e-300)
+    if w_inv is None:
+        return pinv(J, tol)
+    s = np.sqrt(w_inv)
+    return s[:, None] * pinv(J * s, tol)
+
+
 def weighted_pinv(J: FloatArray, w_inv: FloatArray | None = None) -> FloatArray:
     """``W^-1 J^T (J W^-1 J^T)^+`` (``(n, m)``), truncated at ``RANK_TOL`` relative to ``J``;
     ``w_inv`` is the diagonal of ``W^-1`` (``None``: the plain pseudo-inverse).
@@ -65,24 +92,8 @@ def weighted_pinv(J: FloatArray, w_inv: FloatArray | None = None) -> FloatArray:
     if J.shape[0] == 0:
         return np.zeros((J.shape[1], 0))
     JW = J if w_inv is None else J * w_inv
-    A = JW @ J.T
-    scale = float(np.trace(A)) if A.size else 0.0
-    if A.shape[0] == 1:
-        a = float(A[0, 0])
-        if a > (RANK_TOL**2) * max(scale, 1e-300) and a > 0.0:
-            return JW.T / a
-        return np.zeros_like(J.T)
-    try:
-        L = np.linalg.cholesky(A)
-        if float(np.min(np.abs(np.diag(L)))) ** 2 > 1e-12 * max(scale, 1e-300):
-            return np.linalg.solve(L.T, np.linalg.solve(L, JW)).T
-    except np.linalg.LinAlgError:
-        pass
-    tol = RANK_TOL * max(float(np.linalg.norm(J)), 1e-300)
-    if w_inv is None:
-        return pinv(J, tol)
-    s = np.sqrt(w_inv)
-    return s[:, None] * pinv(J * s, tol)
+    Y = _gram_solve(J, JW, JW)
+    return _svd_pinv(J, w_inv) if Y is None else Y.T
 
 
 def weighted_pinv_apply(
@@ -93,18 +104,8 @@ def weighted_pinv_apply(
     if J.shape[0] == 0:
         return np.zeros(J.shape[1])
     JW = J if w_inv is None else J * w_inv
-    A = JW @ J.T
-    scale = float(np.trace(A)) if A.size else 0.0
-    if A.shape[0] == 1:
-        a = float(A[0, 0])
-        if a > (RANK_TOL**2) * max(scale, 1e-300) and a > 0.0:
-            return JW[0] * (float(x[0]) / a)
-        return np.zeros(J.shape[1])
-    L, info = _potrf(A, lower=1, clean=1)
-    if info == 0 and float(np.min(np.abs(np.diag(L)))) ** 2 > 1e-12 * max(scale, 1e-300):
-        y, _ = _potrs(L, x, lower=1)
-        return JW.T @ y
-    return weighted_pinv(J, w_inv) @ x
+    y = _gram_solve(J, JW, x)
+    return _svd_pinv(J, w_inv) @ x if y is None else JW.T @ y
 
 
 def project(J: FloatArray, v: FloatArray, w_inv: FloatArray | None = None) -> FloatArray:

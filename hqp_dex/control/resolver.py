@@ -22,11 +22,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hqp_dex.exceptions import ModelError
+from hqp_dex.robots.robot import RobotModel
 from hqp_dex.tasks.task import Task, TaskContext
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["MainTask", "Resolver", "ResolverTick", "TaskEvent", "unique_tasks"]
+__all__ = ["MainTask", "Resolver", "ResolverTick", "TaskEvent", "switch_backend", "unique_tasks"]
 
 
 @dataclass
@@ -129,6 +130,10 @@ class Resolver(Protocol):
         name: Short name, the key of its :meth:`statistics` in a run's summary.
         tasks: The secondary tasks in priority order.
         events: Every event since the last :meth:`reset`.
+
+    A resolver may also have ``limits`` (its limits) and ``use_backend(robot, backend)``
+    (evaluate the fused forms of its tasks and limits, :func:`switch_backend`), as both of
+    the project's do; the two-stage controller and ``hqp-dex codegen`` use them when present.
     """
 
     name: str
@@ -147,3 +152,18 @@ class Resolver(Protocol):
     def statistics(self) -> dict[str, object]:
         """Counts of the run so far (JSON-serialisable)."""
         ...
+
+
+def switch_backend(robot: RobotModel, backend: str, parts: Sequence[object]) -> None:
+    """``part.use_backend(robot, backend)`` for every task or limit of ``parts`` that has a
+    fused form (those without one stay in Python): what a resolver's ``use_backend`` does
+    (the compiled loop, :mod:`hqp_dex.codegen.backend`).
+
+    Raises:
+        UnknownNameError: an unknown backend.
+        CompileError: ``"c"`` without a working C compiler.
+    """
+    for part in parts:
+        use = getattr(part, "use_backend", None)
+        if use is not None:
+            use(robot, backend)

@@ -41,7 +41,13 @@ from numpy.typing import NDArray
 
 from hqp_dex.constraints.cost import Limit, WeightedCostSum
 from hqp_dex.control.redundancy import StackTerm, complete_law, project, weighted_pinv_apply
-from hqp_dex.control.resolver import MainTask, ResolverTick, TaskEvent, unique_tasks
+from hqp_dex.control.resolver import (
+    MainTask,
+    ResolverTick,
+    TaskEvent,
+    switch_backend,
+    unique_tasks,
+)
 from hqp_dex.exceptions import ModelError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.tasks.task import Task, TaskContext
@@ -125,12 +131,19 @@ class Supervisor:
     ) -> None:
         self.tasks = unique_tasks(tasks)
         self.cost = limits if isinstance(limits, WeightedCostSum) else WeightedCostSum(limits)
+        self.limits = self.cost.limits
         self.config = config
         self._pred = RobotModel(
             robot.model, robot.space, robot.finger_frames, robot.palm_frames, name=robot.name
         )
         self._state = {t.name: _State() for t in self.tasks}
         self.events: list[TaskEvent] = []
+
+    def use_backend(self, robot: RobotModel, backend: str) -> None:
+        """Evaluate the fused forms of the tasks and limits and ``C_Sigma`` with its gradient
+        (:meth:`~hqp_dex.constraints.WeightedCostSum.use_backend`) by ``backend``."""
+        switch_backend(robot, backend, (*self.tasks, *self.limits))
+        self.cost.use_backend(robot, backend)
 
     def reset(self) -> None:
         """Every task out of the stack and no event (a new run)."""

@@ -43,7 +43,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
-from hqp_dex.constraints.cost import WeightedCostSum
 from hqp_dex.contact import ContactType, ExtendedFinger, GraspKinematics, GraspState
 from hqp_dex.control.clik import ClosedLoopIK
 from hqp_dex.control.force_planner import plan_holding_forces, plan_holding_forces_spatial
@@ -186,9 +185,9 @@ class TwoStageController:
 
     In space the holders' forces are planned by
     :func:`~hqp_dex.control.force_planner.plan_holding_forces_spatial` (soft fingers transmit
-    a moment about their normal); the givers of a transfer ramp their normal forces only (the
-    planned tangential forces are left to friction, as the second stage's tangential
-    feedforward is planar).
+    a moment about their normal) and their tangential parts are fed forward as world vectors
+    (:attr:`tangential_desired` ``(N, 3)``); the givers of a transfer ramp their normal
+    forces only.
     """
 
     def __init__(
@@ -352,9 +351,10 @@ class TwoStageController:
         reference), ``"vm"`` or ``"c"``: the second stage (eq. 16) as one function
         (:meth:`ParallelForcePosition.use_backend`) and the closure matrices of eq. (14) as one
         function per grasp system (:meth:`GraspSystem.use_backend`, through the VM); of the
-        first stage, the tasks and limits that have a fused form (the manipulability of
-        eq. 29, the finger distances of eqs. 34-35) and the supervisor's ``C_Sigma`` with its
-        gradient (eqs. 18-19, one function of ``q``,
+        first stage, through the resolver's ``use_backend``, the tasks and limits that have a
+        fused form (the manipulability of eq. 29, the palm distance of eq. 32, the finger
+        distances of eqs. 34-35) and the supervisor's ``C_Sigma`` with its gradient
+        (eqs. 18-19, one function of ``q``,
         :meth:`~hqp_dex.constraints.WeightedCostSum.use_backend`). The rest of the first
         stage (the other tasks, the supervisor's layers, the resolution) stays in Python.
 
@@ -366,18 +366,9 @@ class TwoStageController:
         try:
             self.second.use_backend(backend)
             self.clik.use_backend(backend)
-            for task in getattr(self.resolver, "tasks", ()):
-                if hasattr(task, "use_backend"):
-                    task.use_backend(self.robot, backend)
-            cost = getattr(self.resolver, "cost", None)
-            limits = getattr(self.resolver, "limits", None)
-            if limits is None:
-                limits = cost.limits if isinstance(cost, WeightedCostSum) else ()
-            for lim in limits:
-                if hasattr(lim, "use_backend"):
-                    lim.use_backend(self.robot, backend)
-            if isinstance(cost, WeightedCostSum):
-                cost.use_backend(self.robot, backend)
+            switch = getattr(self.resolver, "use_backend", None)
+            if switch is not None:  # its tasks, limits and costs (a plug-in may have none)
+                switch(self.robot, backend)
             self._w_fused = (
                 []
                 if backend == "python"
@@ -679,7 +670,8 @@ class TwoStageController:
             )  # fmt: skip
             self.tangential_desired[h] = plan.tangential
         else:
-            soft = np.array([self.fingers[i].contact_type is ContactType.SOFT_FINGER for i in h])
+            fingers = self.clik.fingers  # a transfer's takers change their contact type there
+            soft = np.array([fingers[i].contact_type is ContactType.SOFT_FINGER for i in h])
             plan = plan_holding_forces_spatial(
                 self._points[h], self._normals[h], self.p_d, nominal[h],
                 np.concatenate([F, M]), soft=soft, f_min=self._f_min[h],

@@ -173,7 +173,7 @@ def build_planar_grippers(
 
 
 def _add_rz(model: pin.Model, parent: int, placement: pin.SE3, name: str, limit: float) -> int:
-    return _add_revolute(model, parent, placement, name, "z", limit)
+    return _add_revolute(model, parent, placement, name, "z", (-limit, limit))
 
 
 def _check_links(name: str, lengths: Sequence[float], masses: Sequence[float]) -> None:
@@ -209,26 +209,20 @@ def build_spatial_arm_finger(
     """
     model = pin.Model()
     model.name = "spatial_arm_finger"
-    axes = ["z", "y", "z", "y", "z", "y", "z"]
-    parent = 0
-    placement = pin.SE3.Identity()
-    for k, ax in enumerate(axes, start=1):
-        parent = _add_revolute(model, parent, placement, f"arm_j{k}", ax, joint_limit)
-        L = max(arm_offsets[k - 1], 1e-3)
-        model.appendBodyToJoint(
-            parent, rod_inertia(arm_mass, L, (0, 0, 1), 0.05), pin.SE3.Identity()
-        )
-        placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, arm_offsets[k - 1]]))
+    parent, placement = 0, pin.SE3.Identity()
+    for k, ax in enumerate(_ARM_AXES, start=1):
+        parent, placement = _add_link(
+            model, parent, placement, f"arm_j{k}", ax, (-joint_limit, joint_limit),
+            arm_mass, arm_offsets[k - 1], (0, 0, 1), 0.05,
+        )  # fmt: skip
     model.addFrame(pin.Frame("palm", parent, placement, pin.FrameType.OP_FRAME))
-    finger_axes = ["z", "y", "y", "y"]
     placement = placement * pin.SE3(np.eye(3), np.array([finger_lengths[0], 0.0, 0.0]))
-    for k, ax in enumerate(finger_axes, start=1):
-        parent = _add_revolute(model, parent, placement, f"finger_j{k}", ax, joint_limit)
+    for k, ax in enumerate(_FINGER_AXES, start=1):
         L = finger_lengths[k] if k < len(finger_lengths) else finger_lengths[-1]
-        model.appendBodyToJoint(
-            parent, rod_inertia(finger_mass, L, (1, 0, 0), 0.008), pin.SE3.Identity()
-        )
-        placement = pin.SE3(np.eye(3), np.array([L, 0.0, 0.0]))
+        parent, placement = _add_link(
+            model, parent, placement, f"finger_j{k}", ax, (-joint_limit, joint_limit),
+            finger_mass, L, (1, 0, 0), 0.008,
+        )  # fmt: skip
     model.addFrame(pin.Frame(finger_frame, parent, placement, pin.FrameType.OP_FRAME))
     return RobotModel(model, SPATIAL, [finger_frame], ["palm"], name=model.name)
 
@@ -239,11 +233,9 @@ def _add_revolute(
     placement: pin.SE3,
     name: str,
     axis: str,
-    limit: float,
-    lower: float | None = None,
+    limits: tuple[float, float],
 ) -> int:
-    """A revolute joint about the local ``axis`` with limits ``[lower, limit]`` (default
-    ``lower = -limit``) [rad]."""
+    """A revolute joint about the local ``axis`` with position ``limits`` [rad]."""
     joint = {"x": pin.JointModelRX, "y": pin.JointModelRY, "z": pin.JointModelRZ}[axis]()
     jid = model.addJoint(
         parent,
@@ -252,10 +244,35 @@ def _add_revolute(
         name,
         np.array([1e3]),
         np.array([1e3]),
-        np.array([-limit if lower is None else lower]),
-        np.array([limit]),
+        np.array([limits[0]]),
+        np.array([limits[1]]),
     )
     return int(jid)
+
+
+_ARM_AXES = ("z", "y", "z", "y", "z", "y", "z")  # a DLR/KUKA-like 7-joint arm
+_FINGER_AXES = ("z", "y", "y", "y")  # abduction, three flexions
+
+
+def _add_link(
+    model: pin.Model,
+    parent: int,
+    placement: pin.SE3,
+    name: str,
+    axis: str,
+    limits: tuple[float, float],
+    mass: float,
+    offset: float,
+    direction: tuple[float, float, float],
+    radius: float,
+) -> tuple[int, pin.SE3]:
+    """A revolute joint about the local ``axis`` with ``limits`` [rad] at ``placement``, its
+    link a rod of ``mass`` [kg] along ``direction`` of length ``offset`` [m] (at least 1 mm
+    for the inertia), and the placement of the next joint (``offset`` along ``direction``)."""
+    jid = _add_revolute(model, parent, placement, name, axis, limits)
+    L = max(offset, 1e-3)
+    model.appendBodyToJoint(jid, rod_inertia(mass, L, direction, radius), pin.SE3.Identity())
+    return jid, pin.SE3(np.eye(3), offset * np.asarray(direction, dtype=np.float64))
 
 
 #: The three fingers of a hand of :func:`build_dual_arm_hands`: name suffix, base position in
@@ -334,53 +351,41 @@ def build_dual_arm_hands(
         )
     model = pin.Model()
     model.name = "dual_arm_hands"
-    parent = 0
-    placement = pin.SE3.Identity()
+    parent, placement = 0, pin.SE3.Identity()
     for k, ax in enumerate(("z", "y", "y"), start=1):
-        parent = _add_revolute(model, parent, placement, f"torso_j{k}", ax, torso_limit)
-        L = max(torso_offsets[k - 1], 1e-3)
-        model.appendBodyToJoint(
-            parent, rod_inertia(torso_mass, L, (0, 0, 1), 0.1), pin.SE3.Identity()
-        )
-        placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, torso_offsets[k - 1]]))
+        parent, placement = _add_link(
+            model, parent, placement, f"torso_j{k}", ax, (-torso_limit, torso_limit),
+            torso_mass, torso_offsets[k - 1], (0, 0, 1), 0.1,
+        )  # fmt: skip
     torso, shoulders = parent, placement
     model.addFrame(pin.Frame("shoulders", torso, shoulders, pin.FrameType.OP_FRAME))
     fingers: list[str] = []
     palms: list[str] = []
+    # flexions curl the finger towards the palm's +z: negative angles about y
+    finger_limits = [(-abduction_limit, abduction_limit)] + [(-hi, -lo)] * 3
     for side, sign in (("r", -1.0), ("l", 1.0)):
         # the arm's base z points sideways, away from the torso (along sign * y)
-        mount = shoulders * pin.SE3(
+        placement = shoulders * pin.SE3(
             pin.utils.rotate("x", -sign * math.pi / 2),
             np.array([0.0, sign * shoulder_width / 2, 0.0]),
         )
-        parent, placement = torso, mount
-        for k, ax in enumerate(("z", "y", "z", "y", "z", "y", "z"), start=1):
-            parent = _add_revolute(model, parent, placement, f"{side}_arm_j{k}", ax, arm_limit)
-            L = max(arm_offsets[k - 1], 1e-3)
-            model.appendBodyToJoint(
-                parent, rod_inertia(arm_mass, L, (0, 0, 1), 0.05), pin.SE3.Identity()
-            )
-            placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, arm_offsets[k - 1]]))
+        parent = torso
+        for k, ax in enumerate(_ARM_AXES, start=1):
+            parent, placement = _add_link(
+                model, parent, placement, f"{side}_arm_j{k}", ax, (-arm_limit, arm_limit),
+                arm_mass, arm_offsets[k - 1], (0, 0, 1), 0.05,
+            )  # fmt: skip
         wrist, palm = parent, placement
         model.addFrame(pin.Frame(f"{side}_palm", wrist, palm, pin.FrameType.OP_FRAME))
         palms.append(f"{side}_palm")
         for fname, base, yaw in HAND_FINGERS:
             parent = wrist
             placement = palm * pin.SE3(pin.utils.rotate("z", yaw), np.array(base))
-            for k, ax in enumerate(("z", "y", "y", "y"), start=1):
-                if k == 1:
-                    parent = _add_revolute(
-                        model, parent, placement, f"{side}_{fname}_j{k}", ax, abduction_limit
-                    )
-                else:  # flexions curl the finger towards the palm's +z: negative about y
-                    parent = _add_revolute(
-                        model, parent, placement, f"{side}_{fname}_j{k}", ax, -lo, lower=-hi
-                    )
-                L = phalanx_lengths[k - 1]
-                model.appendBodyToJoint(
-                    parent, rod_inertia(finger_mass, L, (1, 0, 0), 0.008), pin.SE3.Identity()
-                )
-                placement = pin.SE3(np.eye(3), np.array([L, 0.0, 0.0]))
+            for k, ax in enumerate(_FINGER_AXES, start=1):
+                parent, placement = _add_link(
+                    model, parent, placement, f"{side}_{fname}_j{k}", ax, finger_limits[k - 1],
+                    finger_mass, phalanx_lengths[k - 1], (1, 0, 0), 0.008,
+                )  # fmt: skip
             model.addFrame(pin.Frame(f"{side}_{fname}", parent, placement, pin.FrameType.OP_FRAME))
             fingers.append(f"{side}_{fname}")
     if rotor_inertia:

@@ -127,18 +127,20 @@ class Superquadric(Surface):
         self.eps1, self.eps2 = float(eps1), float(eps2)
         super().__init__(SPATIAL, name, **_LONLAT, singular_margin=singular_margin)
 
-    def implicit(self, p: Any) -> Any:
-        """Implicit function ``F(p)`` (1 on the surface, < 1 inside); CasADi expression."""
+    def _F(self, p: Any) -> Any:
+        """The superquadric's ``F(p)`` (homogeneous of degree ``2/eps1``)."""
         k2 = 2.0 / self.eps2
         k1 = 2.0 / self.eps1
         xy = _abs_pow(p[0] / self.a, k2) + _abs_pow(p[1] / self.b, k2)
         return xy ** (self.eps2 / self.eps1) + _abs_pow(p[2] / self.c, k1)
 
+    def implicit(self, p: Any) -> Any:
+        """Implicit function ``F(p)`` (1 on the surface, < 1 inside); CasADi expression."""
+        return self._F(p)
+
     def chart_expression(self, xi: Any) -> Any:
-        u, v = xi[0], xi[1]
-        d = ca.vertcat(ca.cos(v) * ca.cos(u), ca.cos(v) * ca.sin(u), ca.sin(v))
-        rho = Superquadric.implicit(self, d) ** (-0.5 * self.eps1)  # not a subclass's
-        return rho * d
+        d = _direction(xi)
+        return self._F(d) ** (-0.5 * self.eps1) * d
 
     def domain_description(self) -> str:
         return _DOMAIN
@@ -205,14 +207,18 @@ class UnevenSuperquadric(Superquadric):
         return m
 
     def chart_expression(self, xi: Any) -> Any:
-        u, v = xi[0], xi[1]
-        d = ca.vertcat(ca.cos(v) * ca.cos(u), ca.cos(v) * ca.sin(u), ca.sin(v))
-        return (1.0 + self.modulation_of(d)) * super().chart_expression(xi)
+        return (1.0 + self.modulation_of(_direction(xi))) * super().chart_expression(xi)
 
     def implicit(self, p: Any) -> Any:
         """Implicit function (1 on the surface, < 1 inside); CasADi expression."""
         d = p / ca.norm_2(p)
-        return Superquadric.implicit(self, p) * (1.0 + self.modulation_of(d)) ** (-2.0 / self.eps1)
+        return self._F(p) * (1.0 + self.modulation_of(d)) ** (-2.0 / self.eps1)
+
+
+def _direction(xi: Any) -> Any:
+    """``d(u, v) = [cos v cos u, cos v sin u, sin v]^T`` of the longitude/latitude chart."""
+    u, v = xi[0], xi[1]
+    return ca.vertcat(ca.cos(v) * ca.cos(u), ca.cos(v) * ca.sin(u), ca.sin(v))
 
 
 def _abs_pow(s: Any, k: float) -> Any:

@@ -85,15 +85,9 @@ class PalmDistance(Task):
             UnknownNameError: an unknown backend.
             CompileError: ``"c"`` without a working C compiler.
         """
-        from hqp_dex.codegen.backend import buffered, check_backend
+        from hqp_dex.codegen.backend import fused_buffers
 
-        check_backend(backend)
-        if backend == "python":
-            self._fused, self._fused_model = None, None
-            return
-        f = self.symbolic(robot)
-        self._fused = buffered(f, backend)  # type: ignore[arg-type]
-        self._fused.inputs[0][:] = np.nan
+        self._fused = fused_buffers(lambda: self.symbolic(robot), backend)
         self._fused_model = robot.model
 
     def symbolic(self, robot: RobotModel) -> Any:

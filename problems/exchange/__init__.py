@@ -115,15 +115,16 @@ class ExchangeScenario(ExchangeSystem, GraspScenario):
         return _summary.verdict(self, record, handover=handover)
 
     def figures(self, record: RunRecord, directory: Path) -> list[Path]:
-        from hqp_dex.sim.render import generic_figures, render_figures
+        from hqp_dex.sim.render import FigureSpec, save_figures
 
         w_bar = manipulability_thresholds(self.data, len(self.fingers))
         own = "hqp_dex.problems.exchange.figures"  # matplotlib: only where they are drawn
-        specs = generic_figures(record, self.robot, self.surface)
-        specs.append(("manipulability.png", f"{own}:plot_manipulability", (record, w_bar)))
-        if "task_names" in record:  # the second slowest, right after the snapshots
-            specs.insert(1, ("residuals.png", f"{own}:plot_residuals", (record,)))
-        return render_figures(specs, directory)
+        extra: list[FigureSpec] = [
+            ("manipulability.png", f"{own}:plot_manipulability", (record, w_bar))
+        ]
+        if "task_names" in record:
+            extra.append(("residuals.png", f"{own}:plot_residuals", (record,)))
+        return save_figures(record, self.robot, self.surface, directory, extra)
 
     def describe(self) -> str:
         return _describe(self, self.name)

@@ -66,11 +66,10 @@ class LiftScenario(LiftSystem, GraspScenario):
         return _summary.verdict(self, record)
 
     def figures(self, record: RunRecord, directory: Path) -> list[Path]:
-        from hqp_dex.sim.render import generic_figures, render_figures
+        from hqp_dex.sim.render import save_figures  # matplotlib: only where they are drawn
 
-        specs = generic_figures(record, self.robot, self.surface)
-        specs.append(("lift.png", "hqp_dex.problems.lift.figures:plot_lift", (self, record)))
-        return render_figures(specs, directory)  # matplotlib: only where they are drawn
+        extra = [("lift.png", "hqp_dex.problems.lift.figures:plot_lift", (self, record))]
+        return save_figures(record, self.robot, self.surface, directory, extra)
 
     def describe(self) -> str:
         v = self.data.values
