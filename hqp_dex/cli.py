@@ -126,6 +126,15 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     r.add_argument("--no-figures", action="store_true", help="do not write the PNG figures")
+    r.add_argument(
+        "--animate",
+        nargs="?",
+        const="gif",
+        default=None,
+        choices=("gif", "mp4"),
+        help="also write an animation of the run, run.gif (default) or run.mp4 (ffmpeg), "
+        "for a scenario that draws one",
+    )
     st = sub.add_parser(
         "study",
         help="Monte Carlo study of a scenario over a perturbation model, on Dask (resumable)",
@@ -539,6 +548,10 @@ def _run(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
     controller = _controller(sc, args.controller)
     backend = _backend(args.backend)
     out = _out(args.out, Path("runs") / f"{sc.name}-{controller}")
+    if args.animate is not None and not sc.animates:
+        raise ArgumentError(
+            "--animate", f"scenario {sc.name!r} draws no animation (its figures are 2D plots)"
+        )
     if duration is not None and round(duration / sc.step) < 1:
         raise ArgumentError(
             "--duration",
@@ -628,6 +641,9 @@ def _run(args: argparse.Namespace, stage: list[str]) -> tuple[str, int]:
         lines.append(f"  interrupted: partial outputs in {out}")
         lines.append(s["verdict"])
         return "\n".join(lines), EXIT_INTERRUPTED
+    if args.animate is not None and rec["t"].size > 1:
+        path = sc.animate(rec, out / f"run.{args.animate}")
+        lines.append(f"  animation: {path}")
     lines.append(f"  outputs in {out}")
     lines.append(s["verdict"])
     return "\n".join(lines), EXIT_OK if s["success"] else EXIT_FAILED

@@ -17,7 +17,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from hqp_dex.robots.robot import RobotModel
-from hqp_dex.sim.record import RunRecord
+from hqp_dex.sim.record import RunRecord, pose_errors
 from hqp_dex.sim.render import save_figures
 from hqp_dex.surfaces.surface import Surface
 
@@ -95,20 +95,23 @@ def plot_snapshots(
 
 def plot_pose_errors(record: RunRecord) -> plt.Figure:
     """Norm of the object position and orientation errors of each extended finger (Fig. 7),
-    with the plant's object pose error for reference."""
+    with the plant's object pose error for reference (planar or spatial runs)."""
     t = record["t"]
     eo = record["e_o"]
+    d = 2 if eo.shape[2] == 3 else 3  # position rows of eq. (15), then orientation rows
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
     for i in range(eo.shape[1]):
         c = COLOURS[i % len(COLOURS)]
-        a1.plot(t, np.linalg.norm(eo[:, i, :2], axis=1) * 1e3, color=c, label=f"finger {i + 1}")
-        a2.plot(t, np.abs(eo[:, i, 2]) * 180 / math.pi, color=c, label=f"finger {i + 1}")
-    pose, pose_d = record["object_pose"], record["object_pose_desired"]
-    a1.plot(
-        t, np.linalg.norm(pose[:, :2] - pose_d[:, :2], axis=1) * 1e3, "k--", lw=1, label="plant"
-    )
-    dphi = np.arctan2(np.sin(pose[:, 2] - pose_d[:, 2]), np.cos(pose[:, 2] - pose_d[:, 2]))
-    a2.plot(t, np.abs(dphi) * 180 / math.pi, "k--", lw=1, label="plant")
+        a1.plot(t, np.linalg.norm(eo[:, i, :d], axis=1) * 1e3, color=c, label=f"finger {i + 1}")
+        a2.plot(
+            t,
+            np.linalg.norm(eo[:, i, d:], axis=1) * 180 / math.pi,
+            color=c,
+            label=f"finger {i + 1}",
+        )
+    pos, ang = pose_errors(record["object_pose"], record["object_pose_desired"])
+    a1.plot(t, pos * 1e3, "k--", lw=1, label="plant")
+    a2.plot(t, ang * 180 / math.pi, "k--", lw=1, label="plant")
     a1.set(xlabel="t [s]", ylabel="position error [mm]", title="object position error")
     a2.set(xlabel="t [s]", ylabel="orientation error [deg]", title="object orientation error")
     for a in (a1, a2):

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hqp_dex.sim.record import RunRecord
+from hqp_dex.sim.record import RunRecord, pose_errors
 
 FloatArray = NDArray[np.float64]
 
@@ -56,10 +56,7 @@ def summarise(
     """
     t = record["t"]
     pose, pose_d = record["object_pose"], record["object_pose_desired"]
-    pos_err = np.linalg.norm(pose[:, :2] - pose_d[:, :2], axis=1)
-    ang_err = np.abs(
-        np.arctan2(np.sin(pose[:, 2] - pose_d[:, 2]), np.cos(pose[:, 2] - pose_d[:, 2]))
-    )
+    pos_err, ang_err = pose_errors(pose, pose_d)
     f, fd = record["force_normal"], record["force_desired"]
     grasp = record["in_grasp"]
     contact = record["in_contact"]
@@ -83,8 +80,9 @@ def summarise(
         settled[str(i + 1)] = float(rel.max()) if rel.size else math.nan
     out_tasks = _generic_task_metrics(record)
     eo = record["e_o"]
-    eo_pos = np.nan_to_num(np.linalg.norm(eo[:, :, :2], axis=2))
-    eo_ang = np.nan_to_num(np.abs(eo[:, :, 2]))
+    d = 2 if eo.shape[2] == 3 else 3  # (position, orientation) rows of eq. (15)
+    eo_pos = np.nan_to_num(np.linalg.norm(eo[:, :, :d], axis=2))
+    eo_ang = np.nan_to_num(np.linalg.norm(eo[:, :, d:], axis=2))
     return {
         "controller": controller,
         "scenario": scenario,

@@ -282,6 +282,11 @@ class Plant:
         return np.array([*self.x[self._i_po], self.x[self._i_phi]])
 
     @property
+    def object_pose_row(self) -> FloatArray:
+        """The pose as recorded (:func:`~hqp_dex.sim.record.pose_row`): ``(x, y, phi)``."""
+        return self.object_pose
+
+    @property
     def object_twist(self) -> FloatArray:
         """``(v_x, v_y, w)`` [m/s, m/s, rad/s]."""
         return np.array([*self.x[self._i_vo], self.x[self._i_w]])

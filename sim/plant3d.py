@@ -40,7 +40,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
-from hqp_dex.exceptions import ModelError, NonFiniteError
+from hqp_dex.exceptions import ModelError, NonFiniteError, UnknownNameError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.sim.contact import ForceSensor, TipContact, warm_closest_point
 from hqp_dex.sim.plant import RESIDUAL_TOL
@@ -58,6 +58,14 @@ __all__ = [
 ]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+FREE_MARGIN = 1e-3
+"""[m] A tip whose pad is this far or more from the surface is free: its closest point is
+accepted with the residual :data:`FREE_RESIDUAL` (it sets no force, only the next warm
+start)."""
+FREE_RESIDUAL = 1e-6
+"""[m] The closest point's tangential residual accepted for a free tip."""
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -202,6 +210,11 @@ class SpatialPlant:
         seed: Seed of the sensor noise.
         gravity: Gravity on the object [m/s^2] ``(3,)`` (default: the robot model's).
 
+    Attributes:
+        t: Simulated time since the last :meth:`reset` [s].
+        backend: ``"python"`` (see :meth:`use_backend`).
+        fallback_steps: Always 0 (no fused step to fall back from).
+
     Raises:
         ModelError: a planar robot, unknown tip frames.
     """
@@ -242,7 +255,27 @@ class SpatialPlant:
         self._twist_anchor = np.tile(np.eye(3), (self.N, 1, 1))  # R_o^T R_f at the anchor
         self._contact = SpatialContactState.empty(self.N)
         self._history: list[FloatArray] = []
-        self._projector = obj.surface.projector()
+        # Gauss-Newton converges linearly on a surface (rate ~ distance x curvature): 8
+        # steps from the last point reach the acceptance where 4 left 1e-9 m on the pads
+        self._projector = obj.surface.projector(iterations=8)
+        self._free_margin = np.array([t.pad.rest_length + FREE_MARGIN for t in self.tips])
+        self.t = 0.0
+        self.backend = "python"
+        self.fallback_steps = 0
+
+    def use_backend(self, backend: str) -> None:
+        """Accept the loop's backend choice. The spatial plant has only its Pinocchio/numpy
+        step (no fused step yet): every backend name of
+        :data:`~hqp_dex.sim.plant.PLANT_BACKENDS` is accepted and :attr:`backend` stays
+        ``"python"``, which is what a run's summary reports.
+
+        Raises:
+            UnknownNameError: an unknown backend.
+        """
+        from hqp_dex.sim.plant import PLANT_BACKENDS
+
+        if backend not in PLANT_BACKENDS:
+            raise UnknownNameError("backend", backend, PLANT_BACKENDS)
 
     # ------------------------------------------------------------------ state
 
@@ -259,6 +292,13 @@ class SpatialPlant:
         """Object position [m] ``(3,)`` and rotation ``(3, 3)``."""
         n = self.nq
         return self.x[n : n + 3].copy(), quaternion_matrix(self.x[n + 3 : n + 7])
+
+    @property
+    def object_pose_row(self) -> FloatArray:
+        """The pose as recorded (:func:`~hqp_dex.sim.record.pose_row`): position [m] and unit
+        quaternion ``(x, y, z, q_w, q_x, q_y, q_z)``."""
+        n = self.nq
+        return self.x[n : n + 7].copy()
 
     @property
     def object_twist(self) -> FloatArray:
@@ -286,6 +326,7 @@ class SpatialPlant:
         self.x[2 * n + 7 :] = 0.0 if twist is None else as_array("twist", twist, (6,))
         self._anchored[:] = False
         self._history.clear()
+        self.t = 0.0
         self._locate(robust=True)
         self._deriv(self.x, np.zeros(n), record=True)
         self._post_step()
@@ -312,6 +353,7 @@ class SpatialPlant:
         n = self.nq
         x1[n + 3 : n + 7] /= np.linalg.norm(x1[n + 3 : n + 7])
         self.x[:] = x1
+        self.t += dt
         self._deriv(self.x, t, record=True)
         self._post_step()
 
@@ -353,6 +395,14 @@ class SpatialPlant:
         """Closest point of the object-frame point ``p_loc`` for tip ``i``
         (:func:`~hqp_dex.sim.contact.warm_closest_point`; its robust search to the same
         tolerance as the warm start's acceptance)."""
+        if not robust:  # a tip far from the surface needs no exact point (no pad force)
+            pr = self._projector
+            pr.inputs[0][:] = self._xi[i]
+            pr.inputs[1][:] = p_loc
+            pr.eval()
+            xi, c, n_, sd, r = pr.outputs
+            if sd[0] > self._free_margin[i] and r[0] <= FREE_RESIDUAL:
+                return xi.copy(), c.copy(), n_.copy(), float(sd[0])
         return warm_closest_point(
             self.obj.surface,
             self._projector,

@@ -14,15 +14,18 @@ channel                     shape                meaning
 ``tau``                     (n, nq)              commanded torques [N m]
 ``q_d``                     (n, nq)              first-stage joint references [rad]
 ``eta_d``                   (n, N, dim_eta)      first-stage contact variables (all of them)
-``object_pose``             (n, 3)               plant object pose ``(x, y, phi)``
-``object_pose_desired``     (n, 3)               desired object pose
+``object_pose``             (n, 3) or (n, 7)     plant object pose: planar ``(x, y, phi)``;
+                                                 spatial ``(x, y, z, q_w, q_x, q_y, q_z)``
+                                                 (position, unit quaternion; :func:`pose_row`)
+``object_pose_desired``     (n, 3) or (n, 7)     desired object pose
 ``force_normal``            (n, N)               measured normal forces [N]
 ``force_true``              (n, N)               true normal forces [N]
 ``force_desired``           (n, N)               desired normal forces [N]
 ``in_contact``              (n, N)               plant: pad compressed
 ``in_grasp``                (n, N)               controller: finger in the grasp (eq. 15)
 ``slipping``                (n, N)               plant: frictional tip at the cone limit
-``e_o``                     (n, N, 3)            per-finger object pose errors of eq. (15)
+``e_o``                     (n, N, t)            per-finger object pose errors of eq. (15)
+                                                 (``t`` = 3 planar, 6 spatial)
 ``friction_demand``         (n,)                 tangential/normal ratio the holders need
 ``tick_time``               (n,)                 controller time per tick [s] (wall clock)
 ``first_stage_time``        (n,)                 its first stage (tasks, Jacobians, law or
@@ -73,7 +76,7 @@ from numpy.typing import NDArray
 
 from hqp_dex.exceptions import HqpDexError
 
-__all__ = ["TIMING_CHANNELS", "RunRecord", "load_run", "strict_json"]
+__all__ = ["TIMING_CHANNELS", "RunRecord", "load_run", "pose_errors", "pose_row", "strict_json"]
 
 TIMING_CHANNELS = ("tick_time", "first_stage_time", "plant_time")
 
@@ -128,6 +131,46 @@ def strict_json(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def pose_row(p: NDArray[np.float64], R: NDArray[np.float64]) -> NDArray[np.float64]:
+    """An object pose as a row of the ``object_pose`` channels: ``(x, y, phi)`` for a planar
+    pose (``p`` ``(2,)``, ``R`` ``(2, 2)``), ``(x, y, z, q_w, q_x, q_y, q_z)`` for a spatial
+    one (``p`` ``(3,)``, ``R`` ``(3, 3)``; the unit quaternion with ``q_w >= 0``)."""
+    p = np.asarray(p, dtype=np.float64)
+    R = np.asarray(R, dtype=np.float64)
+    if p.shape == (2,):
+        return np.array([p[0], p[1], math.atan2(R[1, 0], R[0, 0])])
+    import pinocchio as pin  # spatial poses only
+
+    qt = pin.Quaternion(R)
+    quat = np.array([qt.w, qt.x, qt.y, qt.z])
+    return np.concatenate([p, -quat if quat[0] < 0 else quat])
+
+
+def pose_errors(
+    pose: NDArray[np.float64], pose_d: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Position error [m] and orientation error [rad] ``(n,)`` between two ``object_pose``
+    channels ``(n, 3)`` (planar: the wrapped angle difference) or ``(n, 7)`` (spatial: the
+    angle of ``R_d R^T``, ``2 acos |<q_d, q>|``)."""
+    pose = np.atleast_2d(pose)
+    pose_d = np.atleast_2d(pose_d)
+    if pose.shape[1] == 3:
+        d = pose[:, 2] - pose_d[:, 2]
+        return (
+            np.linalg.norm(pose[:, :2] - pose_d[:, :2], axis=1),
+            np.abs(np.arctan2(np.sin(d), np.cos(d))),
+        )
+    if pose.shape[1] != 7:
+        raise RunLoadError(
+            f"expected object poses of 3 (planar) or 7 (spatial) columns but got {pose.shape[1]}"
+        )
+    dot = np.abs(np.sum(pose[:, 3:] * pose_d[:, 3:], axis=1))
+    return (
+        np.linalg.norm(pose[:, :3] - pose_d[:, :3], axis=1),
+        2.0 * np.arccos(np.clip(dot, 0.0, 1.0)),
+    )
 
 
 class RunLoadError(HqpDexError, OSError):

@@ -11,7 +11,6 @@ scenario's own (:meth:`hqp_dex.scenario.Scenario.metrics`). A run interrupted by
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -22,13 +21,47 @@ from tqdm import tqdm
 
 from hqp_dex.control.resolver import Resolver, TaskEvent
 from hqp_dex.control.two_stage import TickInfo
-from hqp_dex.exceptions import ModelError
-from hqp_dex.sim.plant import Plant
-from hqp_dex.sim.record import RunRecord
+from hqp_dex.exceptions import ModelError, NonFiniteError
+from hqp_dex.sim.record import RunRecord, pose_row
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Controller", "RunSettings", "run_closed_loop"]
+__all__ = ["Controller", "LoopPlant", "RunSettings", "run_closed_loop"]
+
+
+class ContactReadings(Protocol):
+    """What the loop records of a plant's contacts (``(N,)`` each)."""
+
+    force_normal: FloatArray
+    in_contact: NDArray[np.bool_]
+    slipping: NDArray[np.bool_]
+
+
+class LoopPlant(Protocol):
+    """What the loop needs of a plant: :class:`~hqp_dex.sim.plant.Plant` (planar) or
+    :class:`~hqp_dex.sim.plant3d.SpatialPlant`."""
+
+    nq: int
+    N: int
+    t: float
+
+    @property
+    def q(self) -> FloatArray: ...
+
+    @property
+    def v(self) -> FloatArray: ...
+
+    @property
+    def object_pose_row(self) -> FloatArray:
+        """The object pose as a row of the ``object_pose`` channel
+        (:func:`~hqp_dex.sim.record.pose_row`)."""
+        ...
+
+    def contacts(self) -> ContactReadings: ...
+
+    def measure_normal_forces(self) -> FloatArray: ...
+
+    def step(self, tau: FloatArray, dt: float) -> None: ...
 
 
 class Controller(Protocol):
@@ -54,12 +87,7 @@ class RunSettings:
     description: str = "simulating"
 
 
-def _pose(p: FloatArray, R: FloatArray) -> tuple[float, float, float]:
-    """``(x, y, phi)`` of a planar pose."""
-    return float(p[0]), float(p[1]), math.atan2(R[1, 0], R[0, 0])
-
-
-def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings) -> RunRecord:
+def run_closed_loop(plant: LoopPlant, controller: Controller, settings: RunSettings) -> RunRecord:
     """Run the loop and record every tick (channels of :mod:`hqp_dex.sim.record`).
 
     Ctrl-C (``KeyboardInterrupt``) ends the loop: the record then holds the ticks completed
@@ -81,14 +109,15 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
             f"the run should last at least one step ({dt:g} s) but got {settings.duration:g} s"
         )
     nq, N = plant.nq, plant.N
+    width_pose = plant.object_pose_row.size
     ch: dict[str, NDArray[Any]] = {
         "t": np.zeros(n),
         "q": np.zeros((n, nq)),
         "q_dot": np.zeros((n, nq)),
         "tau": np.zeros((n, nq)),
         "q_d": np.zeros((n, nq)),
-        "object_pose": np.zeros((n, 3)),
-        "object_pose_desired": np.zeros((n, 3)),
+        "object_pose": np.zeros((n, width_pose)),
+        "object_pose_desired": np.zeros((n, width_pose)),
         "force_normal": np.zeros((n, N)),
         "force_true": np.zeros((n, N)),
         "force_desired": np.zeros((n, N)),
@@ -145,8 +174,8 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
             ch["tau"][k] = tau
             ch["q_d"][k] = info.q_d
             ch["eta_d"][k] = info.eta_d
-            ch["object_pose"][k] = plant.object_pose
-            ch["object_pose_desired"][k] = _pose(controller.p_d, controller.R_d)
+            ch["object_pose"][k] = plant.object_pose_row
+            ch["object_pose_desired"][k] = pose_row(controller.p_d, controller.R_d)
             ch["force_normal"][k] = f_meas
             ch["force_true"][k] = cs.force_normal
             ch["force_desired"][k] = info.force_desired
@@ -171,7 +200,10 @@ def run_closed_loop(plant: Plant, controller: Controller, settings: RunSettings)
             c = clock()
             try:
                 plant.step(tau, dt)
-            except ModelError as exc:  # the plant state became non-finite: this tick is kept
+            except (
+                ModelError,
+                NonFiniteError,
+            ) as exc:  # the plant state became non-finite: this tick is kept
                 stopped = str(exc)
                 done = k + 1
                 break

@@ -1,4 +1,5 @@
-"""The paper's analytical first stage against the hierarchy of QPs, on the same exchange.
+"""The paper's analytical first stage against the hierarchy of QPs, on the same exchange
+(or, with ``--scenario bimanual``, the same 3D handover).
 
 Both controllers (and, as a baseline, the HQP first stage with the paper's ``rho(t)`` blending
 instead of intermediate desired values) run the whole exchange of ``problems/exchange.toml``
@@ -15,9 +16,13 @@ Outputs (in ``--out``, default ``studies/results/compare``):
   ``compare_errors.png``, ``compare_qdot.png``: overlays of the runs;
 * ``<controller>/run.npz`` and ``summary.json`` of the first repeat of each controller.
 
+With ``--scenario bimanual`` the two controllers (``projection``, ``hqp``) run the 3D handover
+of ``problems/bimanual.toml`` instead, and the table has its metrics (:func:`bimanual_metrics`).
+
 Usage::
 
     python studies/compare_controllers.py
+    python studies/compare_controllers.py --scenario bimanual --repeats 1
     python studies/compare_controllers.py --repeats 1 --controllers projection hqp --out cmp
 """
 
@@ -44,7 +49,8 @@ if str(ROOT) not in sys.path:
 
 from hqp_dex.problems.exchange import load_exchange, run_exchange  # noqa: E402
 from hqp_dex.problems.exchange.summary import clearance_series, joint_margins  # noqa: E402
-from hqp_dex.sim.record import RunRecord  # noqa: E402
+from hqp_dex.scenario import load_scenario, run_scenario  # noqa: E402
+from hqp_dex.sim.record import RunRecord, pose_errors  # noqa: E402
 
 LABELS = {
     "projection": "projection (eq. 17 + supervisor, rho)",
@@ -107,6 +113,39 @@ def metrics(summary: dict[str, Any], times: dict[str, np.ndarray]) -> list[tuple
     ]
 
 
+def bimanual_metrics(
+    summary: dict[str, Any], times: dict[str, np.ndarray]
+) -> list[tuple[str, Any, str]]:
+    """The table's rows for one controller on the 3D handover."""
+    s = summary
+    fs, tk = times["first_stage_time"] * 1e6, times["tick_time"] * 1e6
+    ps = times["plant_time"] * 1e6
+    return [
+        ("success", s["success"], ""),
+        ("phases reached", len(s["phases_reached"]), "d"),
+        ("eps_f at the transfer / first value", s.get("eps_f_ratio"), ".2e"),
+        ("eps_m at the transfer / first value", s.get("eps_m_ratio"), ".2e"),
+        ("held object position error max [mm]", 1e3 * s["held_position_error_max_m"], ".3f"),
+        (
+            "held object orientation error max [deg]",
+            math.degrees(s["held_orientation_error_max_rad"]),
+            ".3f",
+        ),
+        ("contacts lost", s["contacts_lost"], "d"),
+        ("joint beyond its safe range, plant [deg]",
+         math.degrees(s["joint_limit_excess_max_rad"]), ".3f"),
+        ("joint beyond its safe range, references [rad]",
+         s["reference_joint_limit_excess_max_rad"], ".1e"),
+        ("fingertip distance min, plant [m]", s["finger_distance_min_m"], ".4f"),
+        ("manipulability min (all fingers)", min(s["manipulability_min"]), ".3f"),
+        ("hard-level violation max (HQP)", s.get("hard_violation_max"), ".1e"),
+        ("first-stage time median [us]", float(np.median(fs)), ".0f"),
+        ("controller tick median [us]", float(np.median(tk)), ".0f"),
+        ("plant step median [us]", float(np.median(ps)), ".0f"),
+        ("wall time / simulated time", s["wall_time_s"] / s["duration_s"], ".1f"),
+    ]  # fmt: skip
+
+
 def line_style(name: str, **kw: Any) -> dict[str, Any]:
     """Line style of a controller's curves (``label`` included unless given)."""
     return {
@@ -166,8 +205,7 @@ def plot_margins(runs: dict[str, RunRecord], sc: Any, path: Path) -> None:
 def plot_errors(runs: dict[str, RunRecord], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharex=True)
     for name, r in runs.items():
-        pose, pose_d = np.asarray(r["object_pose"]), np.asarray(r["object_pose_desired"])
-        e = np.linalg.norm(pose[:, :2] - pose_d[:, :2], axis=1)
+        e, _ = pose_errors(np.asarray(r["object_pose"]), np.asarray(r["object_pose_desired"]))
         axes[0].plot(r["t"], 1e3 * e, **line_style(name))
         f = np.abs(np.asarray(r["force_normal"]) - np.asarray(r["force_desired"]))
         f = np.where(np.asarray(r["in_grasp"]), f, 0.0).max(axis=1)
@@ -193,33 +231,51 @@ def plot_qdot(runs: dict[str, RunRecord], summaries: dict[str, Any], path: Path)
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="exchange", choices=["exchange", "bimanual"])
     ap.add_argument(
         "--controllers",
         nargs="+",
-        default=["projection", "hqp", "hqp-rho"],
+        default=None,
         choices=["projection", "hqp", "hqp-rho", "main-task"],
+        help="default: projection hqp hqp-rho (exchange), projection hqp (bimanual)",
     )
     ap.add_argument("--repeats", type=int, default=2, help="runs per controller (timing)")
     ap.add_argument(
         "--seed", type=int, default=None, help="sensor-noise seed (default: scenario's)"
     )
-    ap.add_argument("--out", type=Path, default=ROOT / "studies" / "results" / "compare")
+    ap.add_argument("--out", type=Path, default=None, help="default studies/results/compare[-3d]")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats should be >= 1 but got {args.repeats}")
-    sc = load_exchange()
+    spatial = args.scenario == "bimanual"
+    if args.out is None:
+        args.out = ROOT / "studies" / "results" / ("compare-3d" if spatial else "compare")
+    if args.controllers is None:
+        args.controllers = ["projection", "hqp"] if spatial else ["projection", "hqp", "hqp-rho"]
+    if spatial and not set(args.controllers) <= {"projection", "hqp"}:
+        ap.error(f"the bimanual scenario offers projection and hqp, not {args.controllers}")
+    sc = load_scenario("bimanual") if spatial else load_exchange()
     args.out.mkdir(parents=True, exist_ok=True)
     names = list(args.controllers)
     runs: dict[str, RunRecord] = {}
     summaries: dict[str, Any] = {}
     times: dict[str, dict[str, list[np.ndarray]]] = {
-        n: {"first_stage_time": [], "tick_time": []} for n in names
+        n: {"first_stage_time": [], "tick_time": [], "plant_time": []} for n in names
     }
     order = []
     for k in range(args.repeats):
         order += names if k % 2 == 0 else names[::-1]
     for name in tqdm(order, desc="runs", unit="run"):
-        rec = run_exchange(sc, controller=name, seed=args.seed, progress=False, figures=False)
+        if spatial:
+            rec = run_scenario(sc, controller=name, seed=args.seed, progress=False)
+        else:
+            rec = run_exchange(
+                sc,  # type: ignore[arg-type]
+                controller=name,
+                seed=args.seed,
+                progress=False,
+                figures=False,
+            )
         for key in times[name]:
             times[name][key].append(np.asarray(rec[key]))
         if name not in runs:
@@ -227,7 +283,8 @@ def main(argv: list[str] | None = None) -> int:
             summaries[name] = rec.summary
             rec.save(args.out / name)
     joined = {n: {k: np.concatenate(v) for k, v in times[n].items()} for n in names}
-    table = {n: metrics(summaries[n], joined[n]) for n in names}
+    rows_of = bimanual_metrics if spatial else metrics
+    table = {n: rows_of(summaries[n], joined[n]) for n in names}
     rows = [m for m, _, _ in table[names[0]]]
     with open(args.out / "comparison.csv", "w", newline="") as fh:
         w = csv.writer(fh)
@@ -250,7 +307,8 @@ def main(argv: list[str] | None = None) -> int:
     w_bar = float(sc.data.values["tasks"]["manipulability_threshold"])
     plot_residuals(runs, args.out / "compare_residuals.png")
     plot_manipulability(runs, w_bar, args.out / "compare_manipulability.png")
-    plot_margins(runs, sc, args.out / "compare_margins.png")
+    if not spatial:  # the exchange's clearances (planar palm surface)
+        plot_margins(runs, sc, args.out / "compare_margins.png")
     plot_errors(runs, args.out / "compare_errors.png")
     plot_qdot(runs, summaries, args.out / "compare_qdot.png")
     print(md)

@@ -151,6 +151,19 @@ class Scenario(ABC):
         none)."""
         return []
 
+    #: Whether :meth:`animate` draws an animation (``hqp-dex run --animate``).
+    animates: ClassVar[bool] = False
+
+    def animate(self, record: RunRecord, path: Path) -> Path:
+        """Write an animation of a run to ``path`` (``.gif`` or ``.mp4``) and return it.
+
+        Raises:
+            ModelError: a scenario that draws none (:attr:`animates` false).
+        """
+        from hqp_dex.exceptions import ModelError
+
+        raise ModelError(f"scenario {self.name!r} draws no animation of its runs")
+
     @abstractmethod
     def describe(self) -> str:
         """The text of ``hqp-dex describe``: the model, the DOF counts, the parameters."""
