@@ -149,3 +149,46 @@ def test_the_file_is_validated(repo_tmp, old, new, field):
     bad.write_text(text.replace(old, new, 1))
     with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
         BimanualScenario.load(bad)
+
+
+@pytest.fixture(scope="module")
+def short_run(bimanual):  # type: ignore[no-untyped-def]
+    from hqp_dex.scenario import run_scenario
+
+    # the VM backend: no C compiler run in the suite for the 41-joint system's functions
+    return run_scenario(bimanual, controller="hqp", duration=0.2, progress=False, backend="vm")
+
+
+def test_a_short_run_records_spatial_poses_and_fails_with_reasons(short_run):
+    r = short_run
+    assert r["object_pose"].shape == (100, 7) and r["e_o"].shape[2] == 6
+    np.testing.assert_allclose(np.linalg.norm(r["object_pose"][:, 3:], axis=1), 1.0, atol=1e-12)
+    s = r.summary
+    assert s["object_position_error_max_m"] < 1e-3  # hand 1 holds it still before the carry
+    assert s["backend"] == "python"  # the spatial plant has no fused step
+    assert not s["success"]
+    assert "tip 4 never joined the grasp" in s["failures"]
+    assert "phase 'transfer' never started" in s["failures"]
+
+
+def test_figures_and_an_animation_of_a_run_are_written(bimanual, short_run, repo_tmp):
+    paths = bimanual.figures(short_run, repo_tmp / "bimanual_figures")
+    names = {p.name for p in paths}
+    assert {"snapshots_3d.png", "pose_errors.png", "forces.png", "residuals.png"} <= names
+    assert all(p.stat().st_size > 10_000 for p in paths)
+    gif = bimanual.animate(short_run, repo_tmp / "bimanual_figures" / "run.gif")
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    from hqp_dex.problems.bimanual.figures import animate
+
+    with pytest.raises(ValueError, match=r"gif or \.mp4"):
+        animate(short_run, bimanual.robot, bimanual.surface, repo_tmp / "run.avi")
+
+
+def test_animate_is_refused_for_a_scenario_without_one(repo_tmp, capsys):
+    from hqp_dex.cli import main
+
+    out = repo_tmp / "lift_anim"
+    assert main(["run", "lift", "--animate", "--out", str(out), "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert "--animate" in err and "draws no animation" in err
+    assert not (out / "run.npz").exists()

@@ -27,6 +27,7 @@ FloatArray = NDArray[np.float64]
 __all__ = ["animate", "phase_instants", "plot_forces", "plot_residuals", "plot_snapshots_3d"]
 
 COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
+FINGER_POINTS = 5  # the last points of a chain's polyline that are its finger: 4 joints, tip
 
 
 def _mesh(surface: Surface, n_u: int = 36, n_v: int = 18) -> FloatArray:
@@ -86,7 +87,8 @@ def _draw(ax: Any, record: RunRecord, robot: RobotModel, mesh: FloatArray, k: in
     ax.plot(*base.T, "-", color="0.3", lw=2)
     for i, line in enumerate(lines):
         c = COLOURS[i % len(COLOURS)]
-        ax.plot(*line.T, "-", color=c, lw=1.5)
+        ax.plot(*line[: -FINGER_POINTS + 1].T, "-", color="0.35", lw=1.5)  # torso and arm
+        ax.plot(*line[-FINGER_POINTS:].T, "-", color=c, lw=1.5)
         grasp = bool(record["in_grasp"][k, i])
         ax.scatter(*line[-1], s=18, color=c if grasp else "white", edgecolors=c, depthshade=False)
     centre = pose[:3]
@@ -104,7 +106,8 @@ def _draw(ax: Any, record: RunRecord, robot: RobotModel, mesh: FloatArray, k: in
 
 def plot_snapshots_3d(record: RunRecord, robot: RobotModel, surface: Surface) -> plt.Figure:
     """The system and the object at the phases' instants (:func:`phase_instants`), close to
-    the object (hand 1's tips 1-3, hand 2's 4-6; filled tips: in the grasp)."""
+    the object (torso and arms grey; fingers coloured, hand 1's tips 1-3, hand 2's 4-6;
+    filled tips: in the grasp)."""
     mesh = _mesh(surface)
     instants = phase_instants(record)[:6]
     fig = plt.figure(figsize=(12, 7.5))
