@@ -40,7 +40,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from hqp_dex._validation import as_array
-from hqp_dex.exceptions import ModelError, NonFiniteError, UnknownNameError
+from hqp_dex.exceptions import ChartDomainError, ModelError, NonFiniteError, UnknownNameError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.sim.contact import ForceSensor, TipContact, warm_closest_point
 from hqp_dex.sim.plant import RESIDUAL_TOL
@@ -66,6 +66,8 @@ accepted with the residual :data:`FREE_RESIDUAL` (it sets no force, only the nex
 start)."""
 FREE_RESIDUAL = 1e-6
 """[m] The closest point's tangential residual accepted for a free tip."""
+POLE_MARGIN = 1e-3
+"""[rad] How far inside a pole of the chart a free tip's closest point is searched from."""
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -403,14 +405,40 @@ class SpatialPlant:
             xi, c, n_, sd, r = pr.outputs
             if sd[0] > self._free_margin[i] and r[0] <= FREE_RESIDUAL:
                 return xi.copy(), c.copy(), n_.copy(), float(sd[0])
-        return warm_closest_point(
-            self.obj.surface,
-            self._projector,
-            self._xi[i],
-            p_loc,
-            robust=robust,
-            accept=RESIDUAL_TOL,
-            tol=RESIDUAL_TOL,
+        try:
+            return warm_closest_point(
+                self.obj.surface,
+                self._projector,
+                self._xi[i],
+                p_loc,
+                robust=robust,
+                accept=RESIDUAL_TOL,
+                tol=RESIDUAL_TOL,
+            )
+        except ChartDomainError:  # the closest point is at a pole of the chart
+            return self._at_pole(p_loc, i)
+
+    def _at_pole(
+        self, p_loc: FloatArray, i: int
+    ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+        """The closest point of a tip whose search reached a pole of the chart (``v = +-pi/2``,
+        where the chart is singular): the point just inside the pole on the tip's side (off the
+        hot path: a rare case). A free tip (pad off the surface by ``FREE_MARGIN`` or more)
+        takes it, as it sets no force; a tip in contact there cannot be placed on the chart.
+
+        Raises:
+            ModelError: tip ``i`` touches the object at a pole of its chart.
+        """
+        v = math.copysign(0.5 * math.pi - POLE_MARGIN, float(p_loc[2]))
+        xi = np.array([float(self._xi[i, 0]), v])
+        g = self.obj.surface.geometry(xi)
+        sd = float(g.n @ (p_loc - g.c))
+        if sd > self._free_margin[i]:
+            return xi, g.c, g.n, sd
+        raise ModelError(
+            f"tip {self.tips[i].frame}: its closest point on the object is at a pole of the "
+            f"chart (v = +-pi/2), where the contact cannot be placed; expected the contacts "
+            f"away from the poles (the tip is {sd * 1e3:.1f} mm from the surface)"
         )
 
     def _deriv(self, x: FloatArray, tau: FloatArray, record: bool = False) -> FloatArray:

@@ -206,3 +206,37 @@ def test_errors_are_typed_and_named():
         quaternion_matrix([math.cos(0.5), 0.0, 0.0, math.sin(0.5)]),
         rotation_matrix(np.array([0.0, 0.0, 1.0])),
     )
+
+
+def test_a_free_tip_above_a_pole_of_the_chart_gets_no_force_and_a_touch_there_is_an_error(
+    monkeypatch,
+):
+    """The chart is singular at its poles (v = +-pi/2): the robust search for a tip straight
+    above one stops there. A free tip takes a point just inside the pole (it sets no force);
+    a tip in contact there cannot be placed and is a ModelError (the loop stops safely)."""
+    from conftest import UNEVEN
+
+    from hqp_dex.contact import SoftPad
+    from hqp_dex.exceptions import ModelError
+    from hqp_dex.robots import build_dual_arm_hands
+    from hqp_dex.sim.plant3d import SpatialObject, SpatialPlant, SpatialTip
+
+    robot = build_dual_arm_hands()
+    plant = SpatialPlant(
+        robot, SpatialObject(UNEVEN, 0.3, 1.2e-3 * np.eye(3)), [SpatialTip("r_f1", SoftPad())]
+    )
+    from hqp_dex.exceptions import ChartDomainError
+
+    import hqp_dex.sim.plant3d as plant3d
+
+    def search_at_the_pole(surface, projector, xi0, p, **kw):  # type: ignore[no-untyped-def]
+        raise ChartDomainError(surface.name, [0.0, np.pi / 2], surface.domain_description())
+
+    monkeypatch.setattr(plant3d, "warm_closest_point", search_at_the_pole)
+    above = np.array([0.0, 0.0, 0.3])
+    plant._xi[0] = (0.3, 1.2)
+    xi, c, n, sd = plant._project(above, 0, robust=True)
+    assert sd > 0.1 and abs(xi[1]) < np.pi / 2 and n[2] > 0.99
+    top = float(np.linalg.norm(UNEVEN.chart(np.array([0.0, np.pi / 2 - 1e-4]))))
+    with pytest.raises(ModelError, match="pole of the chart"):
+        plant._at_pole(np.array([0.0, 0.0, top - 1e-3]), 0)

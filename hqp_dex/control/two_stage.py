@@ -262,7 +262,7 @@ class TwoStageController:
         self._touching = np.zeros(self.N, dtype=np.int64)
         self._joined = np.full(self.N, -np.inf)
         self._f_transfer_start = self.nominal.copy()
-        self._ft_transfer_start = np.zeros(self.N)
+        self._ft_transfer_start = np.zeros_like(self.tangential_desired)
         self._qdot_d_prev = np.zeros(robot.nq)  # the last command (acceleration feedforward)
         self._qddot_d = np.zeros(robot.nq)
         self._f_valid = np.zeros(self.N)  # the last finite force readings [N]
@@ -652,9 +652,13 @@ class TwoStageController:
             if self._is_giver(i):
                 self.force_desired[i] = nominal[i]
                 f = -self.force_desired[i] * n
+                # the givers' tangential forces ramp down with their normal forces: the
+                # takers' plan takes over the share of the load they carried by friction
+                self.tangential_desired[i] = self._ft_transfer_start[i] * (1.0 - ramp)
                 if planar:
-                    self.tangential_desired[i] = self._ft_transfer_start[i] * (1.0 - ramp)
                     f = f + self.tangential_desired[i] * np.array([-n[1], n[0]])
+                else:  # world vectors on the object (plan_holding_forces_spatial)
+                    f = f + self.tangential_desired[i]
             else:
                 self.force_desired[i] = nominal[i]
                 self._f_plan[i] += self._plan_alpha * (f_measured[i] - self._f_plan[i])
@@ -714,14 +718,28 @@ class TwoStageController:
         """Tips moving freely (approach or retreat), in index order."""
         return [i for i in range(self.N) if self.mode[i] is not TipMode.GRASP]
 
+    def _point_velocity(self, p: FloatArray) -> FloatArray:
+        """Velocity [m/s] of the point ``p`` fixed to the desired object (its twist
+        ``v~_od``): ``v + w x (p - p_d)``."""
+        d = self.space.dim_p
+        r = p - self.p_d
+        v, w = self.v_od[:d], self.v_od[d:]
+        if d == 2:
+            return v + w[0] * np.array([-r[1], r[0]])
+        return v + np.array(
+            [w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0]]
+        )
+
     def _free_motion(
         self, main: FloatArray, N_o: FloatArray, free: Sequence[int]
     ) -> tuple[FloatArray, FloatArray]:
         """``N_o sigma`` moving the free tips' references towards their targets (approach to
         the contact points, or retreat), and the free tips' position Jacobians ``J_a``.
 
-        The motion is a task of lower priority than the grasp closure: with ``v_a`` the
-        (speed-limited) velocities, ``N_o sigma = N_o (J_a N_o)^+ (v_a - J_a main)`` (damped),
+        An approaching tip's velocity is its speed-limited motion towards the target plus the
+        target's own velocity on the moving desired object (:meth:`_point_velocity`), so that
+        it touches at ``contact_speed`` relative to the object. The motion is a task of lower
+        priority than the grasp closure: with ``v_a`` those velocities, ``N_o sigma = N_o (J_a N_o)^+ (v_a - J_a main)`` (damped),
         the velocity of the null space of eq. (15) that best realises it.
         """
         n = N_o.shape[0]
@@ -744,6 +762,8 @@ class TwoStageController:
                 max(speed, cfg.contact_speed), cfg.approach_speed, dist / max(self._dt, 1e-9)
             )
             vel[k * d : (k + 1) * d] = to_target * (speed / max(dist, 1e-12))
+            if self.mode[i] is TipMode.APPROACH:  # the target moves with the desired object
+                vel[k * d : (k + 1) * d] += self._point_velocity(self._targets[i])
             J[k * d : (k + 1) * d, : self.robot.nq] = self.robot.frame_jacobian(frame)[:d]
         JN = J @ N_o
         rhs = vel - J @ main
