@@ -127,7 +127,9 @@ def test_safe_ranges_are_inside_the_mechanical_ones(bimanual):
     lo, hi = safe_joint_ranges(bimanual)
     model = bimanual.robot.model
     assert (lo >= model.lowerPositionLimit).all() and (hi <= model.upperPositionLimit).all()
-    assert (hi - lo > 0).all() and (hi[:3] - lo[:3] < model.upperPositionLimit[:3] * 2 + 1e-12).all()
+    assert (hi - lo > 0).all() and (
+        hi[:3] - lo[:3] < model.upperPositionLimit[:3] * 2 + 1e-12
+    ).all()
     assert (bimanual.initial.q >= lo).all() and (bimanual.initial.q <= hi).all()
     assert (bimanual.grasp.q >= lo).all() and (bimanual.grasp.q <= hi).all()
 

@@ -225,9 +225,8 @@ def test_a_free_tip_above_a_pole_of_the_chart_gets_no_force_and_a_touch_there_is
     plant = SpatialPlant(
         robot, SpatialObject(UNEVEN, 0.3, 1.2e-3 * np.eye(3)), [SpatialTip("r_f1", SoftPad())]
     )
-    from hqp_dex.exceptions import ChartDomainError
-
     import hqp_dex.sim.plant3d as plant3d
+    from hqp_dex.exceptions import ChartDomainError
 
     def search_at_the_pole(surface, projector, xi0, p, **kw):  # type: ignore[no-untyped-def]
         raise ChartDomainError(surface.name, [0.0, np.pi / 2], surface.domain_description())
@@ -235,7 +234,7 @@ def test_a_free_tip_above_a_pole_of_the_chart_gets_no_force_and_a_touch_there_is
     monkeypatch.setattr(plant3d, "warm_closest_point", search_at_the_pole)
     above = np.array([0.0, 0.0, 0.3])
     plant._xi[0] = (0.3, 1.2)
-    xi, c, n, sd = plant._project(above, 0, robust=True)
+    xi, _, n, sd = plant._project(above, 0, robust=True)
     assert sd > 0.1 and abs(xi[1]) < np.pi / 2 and n[2] > 0.99
     top = float(np.linalg.norm(UNEVEN.chart(np.array([0.0, np.pi / 2 - 1e-4]))))
     with pytest.raises(ModelError, match="pole of the chart"):

@@ -739,8 +739,9 @@ class TwoStageController:
         An approaching tip's velocity is its speed-limited motion towards the target plus the
         target's own velocity on the moving desired object (:meth:`_point_velocity`), so that
         it touches at ``contact_speed`` relative to the object. The motion is a task of lower
-        priority than the grasp closure: with ``v_a`` those velocities, ``N_o sigma = N_o (J_a N_o)^+ (v_a - J_a main)`` (damped),
-        the velocity of the null space of eq. (15) that best realises it.
+        priority than the grasp closure: with ``v_a`` those velocities,
+        ``N_o sigma = N_o (J_a N_o)^+ (v_a - J_a main)`` (damped), the velocity of the null space
+        of eq. (15) that best realises it.
         """
         n = N_o.shape[0]
         d = self.space.dim_p
