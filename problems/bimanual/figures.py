@@ -92,7 +92,7 @@ def _draw(ax: Any, record: RunRecord, robot: RobotModel, mesh: FloatArray, k: in
         grasp = bool(record["in_grasp"][k, i])
         ax.scatter(*line[-1], s=18, color=c if grasp else "white", edgecolors=c, depthshade=False)
     centre = pose[:3]
-    span = 0.25
+    span = 0.15  # [m] half the side of the view cube around the object
     ax.set_xlim(centre[0] - span, centre[0] + span)
     ax.set_ylim(centre[1] - span, centre[1] + span)
     ax.set_zlim(centre[2] - span, centre[2] + span)
