@@ -1,7 +1,7 @@
 """The 3D scenario ``bimanual``: the paper's dual-arm/hand system (Fig. 1) hands over an
 uneven superquadric. Its file is validated, the DOF counts of ``describe`` equal a count by
-hand, the carry's twist is its pose's derivative, the initial state is at rest, and the run
-records and reports spatial poses."""
+hand, the carry's twist is its pose's derivative, the initial state is at rest, the run
+records and reports spatial poses, and both first stages carry out the whole handover."""
 
 from __future__ import annotations
 
@@ -176,13 +176,14 @@ def test_a_short_run_records_spatial_poses_and_fails_with_reasons(short_run):
 
 
 def test_figures_and_an_animation_of_a_run_are_written(bimanual, short_run, repo_tmp):
+    from hqp_dex.problems.bimanual.figures import animate
+
     paths = bimanual.figures(short_run, repo_tmp / "bimanual_figures")
     names = {p.name for p in paths}
     assert {"snapshots_3d.png", "pose_errors.png", "forces.png", "residuals.png"} <= names
     assert all(p.stat().st_size > 10_000 for p in paths)
     gif = bimanual.animate(short_run, repo_tmp / "bimanual_figures" / "run.gif")
     assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
-    from hqp_dex.problems.bimanual.figures import animate
 
     with pytest.raises(ValueError, match=r"gif or \.mp4"):
         animate(short_run, bimanual.robot, bimanual.surface, repo_tmp / "run.avi")
@@ -196,3 +197,29 @@ def test_animate_is_refused_for_a_scenario_without_one(repo_tmp, capsys):
     err = capsys.readouterr().err
     assert "--animate" in err and "draws no animation" in err
     assert not (out / "run.npz").exists()
+
+
+@pytest.mark.parametrize("controller", ["projection", "hqp"])
+def test_both_controllers_hand_the_object_over(bimanual, controller):
+    """The whole handover (7.5 s) with each first stage: every phase reached, no contact
+    lost, the object within 2 mm and 1 deg of its trajectory while carried and at the
+    handover, eps_f and eps_m at 1e-3 of their first values or below, joint limits kept, and
+    hand 2 holds the object at the end (measured: 0.55 mm, 0.82 deg; eps ratios 4.9e-9 and
+    1.3e-4 for the projection law, 5e-17 and 2e-18 for the HQP stage)."""
+    from hqp_dex.scenario import run_scenario
+
+    r = run_scenario(bimanual, controller=controller, progress=False, backend="vm")
+    s = r.summary
+    assert s["success"], s["failures"]
+    assert s["phases_reached"] == ["hold", "transfer", "released"]
+    assert s["contacts_lost"] == 0
+    assert s["held_position_error_max_m"] <= 2e-3
+    assert math.degrees(s["held_orientation_error_max_rad"]) <= 1.0
+    assert s["eps_f_ratio"] <= 1e-3 and s["eps_m_ratio"] <= 1e-3
+    if controller == "hqp":
+        assert s["reference_joint_limit_excess_max_rad"] <= 1e-6
+        assert s["hard_violation_max"] <= 1e-6
+    else:
+        assert math.degrees(s["joint_limit_excess_max_rad"]) <= 2.0
+    f_end = r["force_normal"][-1]
+    assert (f_end[:3] == 0.0).all() and (f_end[3:] > 10.0).all()  # hand 2 holds alone

@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
+from tqdm import tqdm
 
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.sim.plant3d import quaternion_matrix
@@ -176,6 +177,7 @@ def animate(
     *,
     fps: int = 20,
     speed: float = 1.0,
+    progress: bool = True,
 ) -> Path:
     """Write an animation of the run: ``.gif`` (Pillow, which matplotlib installs) or
     ``.mp4`` (ffmpeg: from Debian's package or the ``imageio-ffmpeg`` wheel).
@@ -186,6 +188,7 @@ def animate(
         path: The output file; its suffix chooses the writer.
         fps: Frames per second of the file.
         speed: Simulated seconds per second of the file.
+        progress: Show a progress bar (a frame takes about 0.7 s: 150 frames for a 7.5 s run).
 
     Raises:
         ValueError: a suffix other than ``.gif`` or ``.mp4``.
@@ -218,6 +221,8 @@ def animate(
         return []
 
     anim = FuncAnimation(fig, frame, frames=frames, blit=False)
-    anim.save(out, writer=writer)
+    with tqdm(total=len(frames), desc=f"animation {out.name}", unit="frame", disable=not progress,
+              leave=False) as bar:  # fmt: skip
+        anim.save(out, writer=writer, progress_callback=lambda i, n: bar.update(1))
     plt.close(fig)
     return out
