@@ -48,6 +48,7 @@ __all__ = [
     "build_schedule",
     "build_supervisor",
     "build_tasks",
+    "safe_joint_ranges",
 ]
 
 PHASES = ("hold", "transfer", "released")
