@@ -102,12 +102,16 @@ def warm_closest_point(
     robust: bool = False,
     accept: float = 1e-10,
     tol: float = 1e-12,
+    free_distance: float = math.inf,
+    free_accept: float = 1e-6,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
     """The closest point of the object-frame point ``p`` on ``surface``, as a plant finds it
     every step: the surface's warm-started Newton steps (``projector``,
     :meth:`~hqp_dex.surfaces.Surface.projector`) from the last point ``xi0``, accepted when
-    their residual is at most ``accept`` [m]; else (or with ``robust``) its robust search to
-    ``tol`` [m], from ``xi0`` and then from sampled starts.
+    their residual is at most ``accept`` [m], or at most ``free_accept`` [m] for a point
+    farther than ``free_distance`` [m] from the surface (a free tip: its point sets no force,
+    only the next warm start); else (or with ``robust``) its robust search to ``tol`` [m],
+    from ``xi0`` and then from sampled starts.
 
     Returns:
         Chart coordinates, point [m], outward normal and signed distance [m] (object frame).
@@ -117,7 +121,7 @@ def warm_closest_point(
         projector.inputs[1][:] = p
         projector.eval()
         xi, c, n, sd, r = projector.outputs
-        if r[0] <= accept:
+        if r[0] <= accept or (sd[0] > free_distance and r[0] <= free_accept):
             return xi.copy(), c.copy(), n.copy(), float(sd[0])
     try:
         cp = surface.closest_point(p, None if robust else xi0, tol=tol)

@@ -25,6 +25,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "COLOURS",
+    "chain_polylines",
     "plot_force_errors",
     "plot_pose_errors",
     "plot_snapshots",
@@ -35,8 +36,9 @@ __all__ = [
 COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
 
 
-def _chains(robot: RobotModel, q: FloatArray) -> list[FloatArray]:
-    """Polylines (joint positions, then the tip) of every finger chain at ``q``."""
+def chain_polylines(robot: RobotModel, q: FloatArray, dim: int = 2) -> list[FloatArray]:
+    """Polylines of every finger chain at ``q``: its joint positions from the root, then the
+    finger frame, ``(n_i, dim)`` each (``dim`` 2: the plane's coordinates; 3: space)."""
     model = robot.model
     data = model.createData()
     pin.framesForwardKinematics(model, data, q)
@@ -48,8 +50,8 @@ def _chains(robot: RobotModel, q: FloatArray) -> list[FloatArray]:
         while jid > 0:
             joints.append(jid)
             jid = model.parents[jid]
-        pts = [data.oMi[j].translation[:2] for j in reversed(joints)]
-        pts.append(data.oMf[fid].translation[:2])
+        pts = [data.oMi[j].translation[:dim] for j in reversed(joints)]
+        pts.append(data.oMf[fid].translation[:dim])
         lines.append(np.array(pts))
     return lines
 
@@ -70,7 +72,7 @@ def plot_snapshots(
     for ax, tk, zoom in panels:
         k = int(np.argmin(np.abs(t - tk)))
         x, y, phi = record["object_pose"][k]
-        for i, line in enumerate(_chains(robot, record["q"][k])):
+        for i, line in enumerate(chain_polylines(robot, record["q"][k])):
             colour = COLOURS[i % len(COLOURS)]
             ax.plot(line[:, 0], line[:, 1], "-o", color=colour, lw=1.8, ms=2.5)
             grasp = bool(record["in_grasp"][k, i])

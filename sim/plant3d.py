@@ -395,16 +395,9 @@ class SpatialPlant:
         self, p_loc: FloatArray, i: int, robust: bool = False
     ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
         """Closest point of the object-frame point ``p_loc`` for tip ``i``
-        (:func:`~hqp_dex.sim.contact.warm_closest_point`; its robust search to the same
-        tolerance as the warm start's acceptance)."""
-        if not robust:  # a tip far from the surface needs no exact point (no pad force)
-            pr = self._projector
-            pr.inputs[0][:] = self._xi[i]
-            pr.inputs[1][:] = p_loc
-            pr.eval()
-            xi, c, n_, sd, r = pr.outputs
-            if sd[0] > self._free_margin[i] and r[0] <= FREE_RESIDUAL:
-                return xi.copy(), c.copy(), n_.copy(), float(sd[0])
+        (:func:`~hqp_dex.sim.contact.warm_closest_point`: a free tip's point accepted at
+        :data:`FREE_RESIDUAL`; the robust search to the same tolerance as the warm start's
+        acceptance; a point at a pole of the chart by :meth:`_at_pole`)."""
         try:
             return warm_closest_point(
                 self.obj.surface,
@@ -414,6 +407,8 @@ class SpatialPlant:
                 robust=robust,
                 accept=RESIDUAL_TOL,
                 tol=RESIDUAL_TOL,
+                free_distance=self._free_margin[i],
+                free_accept=FREE_RESIDUAL,
             )
         except ChartDomainError:  # the closest point is at a pole of the chart
             return self._at_pole(p_loc, i)

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from hqp_dex.contact import ContactType, ExtendedFinger, GraspState, GraspSystem, SoftPad
 from hqp_dex.control.force_planner import plan_holding_forces
 from hqp_dex.control.force_position import ForcePositionGains
+from hqp_dex.control.supervisor import SupervisorConfig
 from hqp_dex.control.two_stage import ControllerConfig
 from hqp_dex.exceptions import HqpDexError, ScenarioError
 from hqp_dex.robots.robot import RobotModel
@@ -54,6 +55,7 @@ __all__ = [
     "PADS",
     "PLANT",
     "SCENARIO",
+    "SUPERVISOR",
     "GraspScenario",
     "GraspScene",
     "build_plant",
@@ -65,6 +67,7 @@ __all__ = [
     "initial_state",
     "place_grasp",
     "positive",
+    "supervisor_config",
 ]
 
 
@@ -152,6 +155,34 @@ CONTROLLER = Table(
     }
 )
 """``[controller]``: the two-stage controller (:class:`~hqp_dex.control.ControllerConfig`)."""
+
+
+SUPERVISOR = Table(
+    {
+        "C_bar": positive(),
+        "C_under": Quantity(minimum=0.0),
+        "mu": positive("rate"),
+        "k_grad": Quantity(minimum=0.0),
+        "gradient_max_rate": positive("angular_rate", default=None),
+        "min_dwell": Quantity("time", minimum=0.0),
+    }
+)
+"""``[supervisor]``: the thresholds and gains of section 4
+(:class:`~hqp_dex.control.supervisor.SupervisorConfig`)."""
+
+
+def supervisor_config(values: dict[str, Any], period: float) -> SupervisorConfig:
+    """The supervisor's parameters from the ``[supervisor]`` table's values and the control
+    period [s] (``T`` of eq. 20)."""
+    return SupervisorConfig(
+        C_bar=values["C_bar"],
+        C_under=values["C_under"],
+        mu=values["mu"],
+        k_grad=values["k_grad"],
+        gradient_max_rate=values["gradient_max_rate"],
+        period=float(period),
+        min_dwell=values["min_dwell"],
+    )
 
 
 @dataclass

@@ -21,10 +21,10 @@ from hqp_dex.control import TwoStageController
 from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
 from hqp_dex.control.resolver import Resolver
 from hqp_dex.control.schedule import Phase, PhaseKind, PhaseSchedule
-from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
+from hqp_dex.control.supervisor import Supervisor
 from hqp_dex.exceptions import UnknownNameError
 from hqp_dex.problems.bimanual.build import BimanualSystem
-from hqp_dex.scenario.grasp import controller_config
+from hqp_dex.scenario.grasp import controller_config, supervisor_config
 from hqp_dex.sim.contact import ForceSensor
 from hqp_dex.sim.plant3d import SpatialObject, SpatialPlant, SpatialTip
 from hqp_dex.spaces import rotation_matrix
@@ -168,16 +168,7 @@ def build_limits(sc: BimanualSystem) -> list[Limit]:
 
 def build_supervisor(sc: BimanualSystem) -> Supervisor:
     """The three-layer supervisor of section 4 over the tasks and the limits' costs."""
-    s = sc.data.values["supervisor"]
-    cfg = SupervisorConfig(
-        C_bar=s["C_bar"],
-        C_under=s["C_under"],
-        mu=s["mu"],
-        k_grad=s["k_grad"],
-        gradient_max_rate=s["gradient_max_rate"],
-        period=float(sc.data.values["simulation"]["step"]),
-        min_dwell=s["min_dwell"],
-    )
+    cfg = supervisor_config(sc.data.values["supervisor"], sc.data.values["simulation"]["step"])
     return Supervisor(build_tasks(sc), build_limits(sc), cfg, sc.robot)
 
 

@@ -14,11 +14,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-import pinocchio as pin
 from numpy.typing import NDArray
 from tqdm import tqdm
 
 from hqp_dex.robots.robot import RobotModel
+from hqp_dex.sim.figures import chain_polylines
 from hqp_dex.sim.plant3d import quaternion_matrix
 from hqp_dex.sim.record import RunRecord
 from hqp_dex.surfaces.surface import Surface
@@ -39,26 +39,6 @@ def _mesh(surface: Surface, n_u: int = 36, n_v: int = 18) -> FloatArray:
     xi = np.column_stack([U.ravel(), V.ravel()])
     pts = np.asarray(surface.f_chart.map(xi.shape[0])(xi.T)).T
     return pts.reshape(n_v, n_u, 3)
-
-
-def _chains(robot: RobotModel, q: FloatArray) -> tuple[list[FloatArray], FloatArray]:
-    """Polylines of every finger chain (joint positions, then the tip) and the torso's."""
-    model = robot.model
-    data = model.createData()
-    pin.framesForwardKinematics(model, data, q)
-    lines = []
-    for frame in robot.finger_frames:
-        fid = robot.frame_id(frame)
-        jid = model.frames[fid].parentJoint
-        joints = []
-        while jid > 0:
-            joints.append(jid)
-            jid = model.parents[jid]
-        pts = [data.oMi[j].translation for j in reversed(joints)]
-        pts.append(data.oMf[fid].translation)
-        lines.append(np.array(pts))
-    base = np.array([data.oMi[1].translation, lines[0][0]])
-    return lines, base
 
 
 def phase_instants(record: RunRecord) -> list[tuple[float, str]]:
@@ -84,8 +64,7 @@ def _draw(ax: Any, record: RunRecord, robot: RobotModel, mesh: FloatArray, k: in
     ax.plot_surface(
         world[..., 0], world[..., 1], world[..., 2], color="0.75", alpha=0.35, linewidth=0
     )
-    lines, base = _chains(robot, record["q"][k])
-    ax.plot(*base.T, "-", color="0.3", lw=2)
+    lines = chain_polylines(robot, record["q"][k], dim=3)
     for i, line in enumerate(lines):
         c = COLOURS[i % len(COLOURS)]
         ax.plot(*line[: -FINGER_POINTS + 1].T, "-", color="0.35", lw=1.5)  # torso and arm

@@ -19,7 +19,7 @@ from hqp_dex.control import ControllerConfig, TwoStageController
 from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
 from hqp_dex.control.resolver import Resolver
 from hqp_dex.control.schedule import Phase, PhaseKind, PhaseSchedule
-from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
+from hqp_dex.control.supervisor import Supervisor
 from hqp_dex.exceptions import UnknownNameError
 from hqp_dex.problems.exchange.build import (
     ExchangeSystem,
@@ -28,6 +28,7 @@ from hqp_dex.problems.exchange.build import (
 )
 from hqp_dex.scenario.grasp import build_plant as _build_plant
 from hqp_dex.scenario.grasp import controller_config as _controller_config
+from hqp_dex.scenario.grasp import supervisor_config
 from hqp_dex.sim.plant import Plant
 from hqp_dex.tasks import (
     FrictionlessForceResidual,
@@ -139,17 +140,7 @@ def build_cost(sc: ExchangeSystem) -> WeightedCostSum:
 
 def build_supervisor(sc: ExchangeSystem) -> Supervisor:
     """The three-layer supervisor of section 4 over the scenario's tasks and costs."""
-    s = sc.data.values["supervisor"]
-    dt = float(sc.data.values["simulation"]["step"])
-    cfg = SupervisorConfig(
-        C_bar=s["C_bar"],
-        C_under=s["C_under"],
-        mu=s["mu"],
-        k_grad=s["k_grad"],
-        gradient_max_rate=s["gradient_max_rate"],
-        period=dt,
-        min_dwell=s["min_dwell"],
-    )
+    cfg = supervisor_config(sc.data.values["supervisor"], sc.data.values["simulation"]["step"])
     return Supervisor(build_tasks(sc), build_limits(sc), cfg, sc.robot)
 
 

@@ -9,7 +9,16 @@ from pathlib import Path
 
 from hqp_dex.control.hqp_stage import TRANSITIONS
 from hqp_dex.scenario import Choice, Flag, Quantity, Table, TableList, Text
-from hqp_dex.scenario.grasp import CONTROLLER, FINGERS, INITIAL, PADS, PLANT, SCENARIO, positive
+from hqp_dex.scenario.grasp import (
+    CONTROLLER,
+    FINGERS,
+    INITIAL,
+    PADS,
+    PLANT,
+    SCENARIO,
+    SUPERVISOR,
+    positive,
+)
 
 __all__ = ["EXCHANGE_FILE", "SCHEMA"]
 
@@ -100,16 +109,7 @@ SCHEMA = Table(
                 "collision_weight": positive(),
             }
         ),
-        "supervisor": Table(
-            {
-                "C_bar": positive(),
-                "C_under": Quantity(minimum=0.0),
-                "mu": positive("rate"),
-                "k_grad": Quantity(minimum=0.0),
-                "gradient_max_rate": positive("angular_rate", default=None),
-                "min_dwell": Quantity("time", minimum=0.0),
-            }
-        ),
+        "supervisor": SUPERVISOR,
         "hqp": Table(
             {
                 "joint_velocity_limit": positive("angular_rate"),

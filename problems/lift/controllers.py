@@ -14,11 +14,11 @@ from hqp_dex.control import TwoStageController
 from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
 from hqp_dex.control.resolver import Resolver
 from hqp_dex.control.schedule import PhaseSchedule
-from hqp_dex.control.supervisor import Supervisor, SupervisorConfig
+from hqp_dex.control.supervisor import Supervisor
 from hqp_dex.exceptions import UnknownNameError
 from hqp_dex.problems.lift.build import LiftSystem
 from hqp_dex.problems.lift.tasks import SlideTo
-from hqp_dex.scenario.grasp import controller_config
+from hqp_dex.scenario.grasp import controller_config, supervisor_config
 from hqp_dex.spaces import PLANAR
 from hqp_dex.tasks import Task
 
@@ -134,14 +134,7 @@ def _resolver(sc: LiftSystem, kind: str) -> Resolver:
     step = float(sc.data.values["simulation"]["step"])
     s = sc.data.values["supervisor"]
     if kind == "projection":
-        cfg = SupervisorConfig(
-            C_bar=s["C_bar"],
-            C_under=s["C_under"],
-            mu=s["mu"],
-            k_grad=s["k_grad"],
-            period=step,
-            min_dwell=s["min_dwell"],
-        )
+        cfg = supervisor_config(s, step)
         return Supervisor(build_tasks(sc), build_limits(sc), cfg, sc.robot)
     if kind == "hqp":
         h = sc.data.values["hqp"]

@@ -7,7 +7,16 @@ from pathlib import Path
 
 from hqp_dex.control.hqp_stage import TRANSITIONS
 from hqp_dex.scenario import Choice, Quantity, Table, Text
-from hqp_dex.scenario.grasp import CONTROLLER, FINGERS, INITIAL, PADS, PLANT, SCENARIO, positive
+from hqp_dex.scenario.grasp import (
+    CONTROLLER,
+    FINGERS,
+    INITIAL,
+    PADS,
+    PLANT,
+    SCENARIO,
+    SUPERVISOR,
+    positive,
+)
 
 __all__ = ["LIFT_FILE", "SCHEMA"]
 
@@ -89,15 +98,7 @@ SCHEMA = Table(
                 "domain_margin": Quantity(minimum=0.0, default=1e-3),
             }
         ),
-        "supervisor": Table(
-            {
-                "C_bar": positive(),
-                "C_under": Quantity(minimum=0.0),
-                "mu": positive("rate"),
-                "k_grad": Quantity(minimum=0.0),
-                "min_dwell": Quantity("time", minimum=0.0),
-            }
-        ),
+        "supervisor": SUPERVISOR,
         "hqp": Table(
             {
                 "transition": Choice(TRANSITIONS),
