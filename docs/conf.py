@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+import types
 import typing
+from collections.abc import Mapping
 from typing import Any, TypeVar
 
 import hqp_dex
@@ -248,6 +250,34 @@ def canonical_name(target: str) -> str | None:
     return None
 
 
+def documented_data_name(target: str, documented: Mapping[str, Any]) -> str | None:
+    """The entry of the module-level data that ``target`` names, documented elsewhere, or None.
+
+    ``hqp_dex.codegen.CHECK_TOLERANCE`` -> ``hqp_dex.codegen.library.CHECK_TOLERANCE``: data (a
+    number, a tuple, a dict) has no ``__module__`` to follow, so the entry is the documented
+    data of the same name whose value is the very object ``target`` names (one entry only).
+    """
+    found, obj = _lookup(target)
+    if not found or isinstance(obj, types.ModuleType):
+        return None
+    last = target.rsplit(".", 1)[-1]
+    matches = [
+        name
+        for name, entry in documented.items()
+        if entry.objtype in ("data", "attribute")
+        and name != target
+        and name.rsplit(".", 1)[-1] == last
+        and _names_object(name, obj)
+    ]
+    return matches[0] if len(matches) == 1 else None
+
+
+def _names_object(name: str, obj: Any) -> bool:
+    """Whether the dotted name ``name`` of hqp_dex is importable and names ``obj`` itself."""
+    found, other = _lookup(name)
+    return found and other is obj
+
+
 def _resolve_reexport(app: Any, env: Any, node: Any, contnode: Any) -> Any:
     if node.get("refdomain") != "py":
         return None
@@ -260,7 +290,7 @@ def _resolve_reexport(app: Any, env: Any, node: Any, contnode: Any) -> Any:
         candidates.append(f"{module}.{target}")
     domain = env.get_domain("py")
     for candidate in candidates:
-        name = canonical_name(candidate)
+        name = canonical_name(candidate) or documented_data_name(candidate, domain.objects)
         if name is None or name == target:
             continue
         found = domain.resolve_xref(

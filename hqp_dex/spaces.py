@@ -61,7 +61,7 @@ class Space:
 
     @property
     def dim_twist(self) -> int:
-        """Components of a twist ``(p_dot, w)``: 3 (planar) or 6 (spatial)."""
+        """Components of a twist ``(p_dot, w)``, 3 (planar) or 6 (spatial)."""
         return self.dim_p + self.dim_w
 
     @property
@@ -158,7 +158,11 @@ class Space:
         return rotation_matrix(a)
 
 
+#: The planar space (motions in the ``x-y`` plane). Positions ``(2,)``, angular velocities
+#: ``(1,)``, twists ``(3,)``, one chart coordinate (curves), one contact angle.
 PLANAR = Space("planar", dim_p=2, dim_w=1, dim_xi=1, dim_theta=1, pin_rows=(0, 1, 5))
+#: The spatial space. Positions ``(3,)``, angular velocities ``(3,)``, twists ``(6,)``, two
+#: chart coordinates (surfaces), three contact angles (XYZ Euler angles).
 SPATIAL = Space("spatial", dim_p=3, dim_w=3, dim_xi=2, dim_theta=3, pin_rows=(0, 1, 2, 3, 4, 5))
 
 

@@ -83,13 +83,13 @@ class BufferedFunction:
         self._stores = [v.base for v in self.inputs + self.outputs]
 
     def eval(self) -> None:
-        """Evaluate with the current content of :attr:`inputs` into :attr:`outputs`."""
+        """Evaluate with the current content of ``inputs`` into ``outputs``."""
         self._trigger()
 
     def __call__(self, *args: ArrayLike) -> list[FloatArray]:
         """Copy ``args`` into the input buffers, evaluate, return the output views.
 
-        Convenient off the hot path; on the hot path write :attr:`inputs` directly.
+        Convenient off the hot path; on the hot path write ``inputs`` directly.
         """
         if len(args) != len(self.inputs):
             raise ShapeError(

@@ -2,7 +2,8 @@
 
 :func:`plant_step_function` builds, for a :class:`~hqp_dex.sim.plant.Plant`, one CasADi
 function that advances the state by one RK4 step with the joint torques held, and evaluates
-the contacts at the new state, exactly as :meth:`Plant.step` does with Pinocchio and numpy:
+the contacts at the new state, exactly as :meth:`~hqp_dex.sim.plant.Plant.step` does with
+Pinocchio and numpy:
 
 - the finger frames' placements and Jacobians (:class:`~hqp_dex.robots.SymbolicKinematics`,
   from the Pinocchio model);
@@ -49,11 +50,11 @@ __all__ = [
 ]
 
 STEP_INPUTS = ("s", "tau", "dt", "params")
-"""Inputs: the plant's state ``s`` ``(2 nq + 6 + 4 N,)`` in the layout of :func:`state_layout`
-(robot and object state, closest-point warm starts, friction anchors and their flags), the
-torques ``(nq,)`` [N m], the step ``(1,)`` [s], and the physical parameters ``(4 + 6 N,)`` of
-:func:`step_parameters` (so that one compiled function serves every sample of a study that
-keeps the robot's geometry)."""
+"""The inputs, in order. The plant's state ``s`` ``(2 nq + 6 + 4 N,)`` in the layout of
+:func:`state_layout` (robot and object state, closest-point warm starts, friction anchors and
+their flags), the torques ``(nq,)`` [N m], the step ``(1,)`` [s], and the physical parameters
+``(4 + 6 N,)`` of :func:`step_parameters` (so that one compiled function serves every sample of
+a study that keeps the robot's geometry)."""
 
 STEP_OUTPUTS = (
     "s_next",
@@ -66,12 +67,11 @@ STEP_OUTPUTS = (
     "force_tangential",
     "slipping",
 )
-"""Outputs: the state after the step ``(2 nq + 6 + 4 N,)``; the status ``(1,)``: the largest
-closest-point residual of the step [m], NaN when the torques, the new state or the contact
-forces are not finite;
-at the new state, the pad compressions ``(N,)`` [m], the contact points and normals in the
-world ``(N, 2)``, the contact flags ``(N,)`` (0/1), the normal and tangential forces ``(N,)``
-[N] and the slip flags ``(N,)`` (0/1)."""
+"""The outputs, in order. The state after the step ``(2 nq + 6 + 4 N,)``; the status ``(1,)``,
+the largest closest-point residual of the step [m], NaN when the torques, the new state or the
+contact forces are not finite; at the new state, the pad compressions ``(N,)`` [m], the
+contact points and normals in the world ``(N, 2)``, the contact flags ``(N,)`` (0/1), the
+normal and tangential forces ``(N,)`` [N] and the slip flags ``(N,)`` (0/1)."""
 
 
 def state_layout(nq: int, N: int) -> dict[str, slice]:
@@ -149,7 +149,7 @@ def plant_step_function(plant: Plant, name: str = "plant_step") -> ca.Function:
     tip_p = [params[4 + 6 * i : 10 + 6 * i] for i in range(N)]
 
     def contacts(xs: Any) -> dict[str, Any]:
-        """Contact forces at state ``xs`` (the body of :meth:`Plant._deriv`)."""
+        """Contact forces at state ``xs`` (the body of ``Plant._deriv``)."""
         q, v = xs[:n], xs[n + 3 : 2 * n + 3]
         p_o, phi = xs[n : n + 2], xs[n + 2]
         v_o, w = xs[2 * n + 3 : 2 * n + 5], xs[2 * n + 5]

@@ -3,7 +3,7 @@
 State ``x = (q, p_o, phi_o, q_dot, v_o, w_o)``: the robot joints (Pinocchio forward dynamics,
 ABA), the object's planar pose and twist. The object is a rigid body of mass ``m`` and inertia
 ``I`` about its frame origin (its centre of mass) under gravity in the plane. Contact forces
-(see :mod:`sim.contact`) act on the fingers at the contact point through the point Jacobian,
+(see :mod:`hqp_dex.sim.contact`) act on the fingers at the contact point through the point Jacobian,
 and on the object (opposite). Joint torques are held constant over a step (zero-order hold).
 Integration: classical fourth-order Runge-Kutta with the step of section 5.2 (2 ms); the
 friction anchors, a discrete state, are updated after each step.
@@ -34,8 +34,8 @@ FloatArray = NDArray[np.float64]
 __all__ = ["PLANT_BACKENDS", "ContactState", "Plant", "RigidObject"]
 
 PLANT_BACKENDS = LOOP_BACKENDS
-"""How :meth:`Plant.step` is evaluated: ``"python"`` (Pinocchio and numpy, the reference),
-``"vm"`` or ``"c"`` (the fused step of :mod:`hqp_dex.sim.fused` through CasADi's virtual
+"""How :meth:`Plant.step` may be evaluated, by ``"python"`` (Pinocchio and numpy, the
+reference), ``"vm"`` or ``"c"`` (the fused step of :mod:`hqp_dex.sim.fused` through CasADi's virtual
 machine or compiled C, :mod:`hqp_dex.codegen.backend`)."""
 
 RESIDUAL_TOL = 1e-10
@@ -106,7 +106,7 @@ class Plant:
         backend: One of :data:`PLANT_BACKENDS`. With ``"vm"`` or ``"c"`` (a plant with a
             robot, an object and tips) each step is one call of the fused step function; a
             step whose warm-started closest points did not converge is redone by the Python
-            path (counted in :attr:`fallback_steps`).
+            path (counted in ``fallback_steps``).
 
     Attributes:
         backend: The backend that evaluates the steps.
@@ -177,7 +177,7 @@ class Plant:
         the state is kept. A plant without robot, object or tips has nothing to fuse and
         stays on ``"python"``. The fused step reads the physical parameters (object mass and
         inertia, gravity, pads, friction) here and when :attr:`tips` is replaced: call it again
-        after changing :attr:`gravity` or :attr:`obj` in place.
+        after changing ``gravity`` or ``obj`` in place.
 
         Raises:
             UnknownNameError: an unknown backend.
@@ -261,9 +261,9 @@ class Plant:
 
     @property
     def packed_state(self) -> FloatArray:
-        """The whole state in the layout of :func:`hqp_dex.sim.fused.state_layout`: ``x``, the
-        closest points' warm starts, the friction anchors and their flags (a read-only view;
-        the input of the fused step)."""
+        """The whole state in the layout of :func:`hqp_dex.sim.fused.state_layout`, that is
+        ``x``, the closest points' warm starts, the friction anchors and their flags (a read-only
+        view; the input of the fused step)."""
         view = self._s.view()
         view.flags.writeable = False
         return view
@@ -283,7 +283,7 @@ class Plant:
 
     @property
     def object_pose_row(self) -> FloatArray:
-        """The pose as recorded (:func:`~hqp_dex.sim.record.pose_row`): ``(x, y, phi)``."""
+        """The pose as recorded (:func:`~hqp_dex.sim.record.pose_row`), ``(x, y, phi)``."""
         return self.object_pose
 
     @property

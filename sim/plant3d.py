@@ -268,7 +268,7 @@ class SpatialPlant:
     def use_backend(self, backend: str) -> None:
         """Accept the loop's backend choice. The spatial plant has only its Pinocchio/numpy
         step (no fused step yet): every backend name of
-        :data:`~hqp_dex.sim.plant.PLANT_BACKENDS` is accepted and :attr:`backend` stays
+        :data:`~hqp_dex.sim.plant.PLANT_BACKENDS` is accepted and ``backend`` stays
         ``"python"``, which is what a run's summary reports.
 
         Raises:
@@ -297,7 +297,7 @@ class SpatialPlant:
 
     @property
     def object_pose_row(self) -> FloatArray:
-        """The pose as recorded (:func:`~hqp_dex.sim.record.pose_row`): position [m] and unit
+        """The pose as recorded (:func:`~hqp_dex.sim.record.pose_row`), position [m] and unit
         quaternion ``(x, y, z, q_w, q_x, q_y, q_z)``."""
         n = self.nq
         return self.x[n : n + 7].copy()
@@ -397,7 +397,7 @@ class SpatialPlant:
         """Closest point of the object-frame point ``p_loc`` for tip ``i``
         (:func:`~hqp_dex.sim.contact.warm_closest_point`: a free tip's point accepted at
         :data:`FREE_RESIDUAL`; the robust search to the same tolerance as the warm start's
-        acceptance; a point at a pole of the chart by :meth:`_at_pole`)."""
+        acceptance; a point at a pole of the chart by ``_at_pole``)."""
         try:
             return warm_closest_point(
                 self.obj.surface,

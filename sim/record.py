@@ -4,7 +4,7 @@ A :class:`RunRecord` holds one array per channel, first axis the sample index (o
 per control tick, taken at the tick's time, before its torques act). :func:`load_run` reads a
 run directory back as named arrays.
 
-Channels written by :func:`sim.runner.run_closed_loop`:
+Channels written by :func:`hqp_dex.sim.runner.run_closed_loop`:
 
 ==========================  ===================  ==============================================
 channel                     shape                meaning

@@ -25,7 +25,8 @@ from hqp_dex.exceptions import InvalidArgumentError
 
 __all__ = ["FigureSpec", "default_workers", "generic_figures", "render_figures", "save_figures"]
 
-#: ``(file name, "module:function", arguments)``: the function returns a matplotlib figure.
+#: The spec of a figure, ``(file name, "module:function", arguments)``; the function returns a
+#: matplotlib figure.
 FigureSpec = tuple[str, str, tuple[Any, ...]]
 
 #: Resolution of the written PNG files [dots per inch].
@@ -130,8 +131,8 @@ def save_figures(
     *,
     workers: int | None = None,
 ) -> list[Path]:
-    """Write the generic figures of a run (:func:`generic_figures`), then a scenario's
-    ``extra`` ones, by :func:`render_figures`; their paths."""
+    """Write the generic figures of a run (:func:`~hqp_dex.sim.render.generic_figures`), then a
+    scenario's ``extra`` ones, by :func:`~hqp_dex.sim.render.render_figures`; their paths."""
     return render_figures(
         [*generic_figures(record, robot, surface), *extra], directory, workers=workers
     )

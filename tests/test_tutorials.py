@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from tutorial_runner import blocks
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -29,7 +29,9 @@ import sys
 import traceback
 from pathlib import Path
 
-FENCE = re.compile(r"^(?P<ticks>`{3,})(?P<info>[^\n`]*)\n(?P<body>.*?)^(?P=ticks)[ \t]*$", re.M | re.S)
+FENCE = re.compile(
+    r"^(?P<ticks>`{3,})(?P<info>[^\n`]*)\n(?P<body>.*?)^(?P=ticks)[ \t]*$", re.M | re.S
+)
 
 
 def blocks(text: str) -> list[tuple[int, str, dict[str, str], str]]:

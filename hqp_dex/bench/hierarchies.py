@@ -607,6 +607,7 @@ def _build_whole_body(data: HierarchyData) -> list[Level]:
 
 _DEGENERATE_CASES: tuple[tuple[int, int | None], ...] = ((8, None), (20, None), (50, None))
 
+#: Every kind of hierarchy, by name (the kinds of the module's docstring, in that order).
 KINDS: dict[str, HierarchyKind] = {
     **{r: _case_study_kind(r) for r in CASE_STUDY_REGIMES},
     "eq-bounds": HierarchyKind(

@@ -67,8 +67,8 @@ __all__ = [
     "reference_solve",
 ]
 
-#: Settings of the reference solvers: tolerances near the double precision (each solution is
-#: then refined by a crossover to the exact vertex of its active set).
+#: Settings of the reference solvers, with tolerances near the double precision (each solution
+#: is then refined by a crossover to the exact vertex of its active set).
 REFERENCE_SETTINGS: dict[str, dict[str, float]] = {
     "clarabel": {
         "tol_gap_abs": 1e-11,
@@ -86,7 +86,7 @@ EXACT_POLISH = 50
 
 #: Rule B: a kept inequality row active at a damped level's minimiser is held by the levels
 #: below when its multiplier exceeds ``STRONG_MU * max(1, ||g||)`` (``g`` the gradient of the
-#: level's objective there, :func:`_strongly_active`). The multipliers of these levels are
+#: level's objective there, ``_strongly_active``). The multipliers of these levels are
 #: either round-off (at most ``1e-16`` relative at the exact vertex the crossover returns) or
 #: genuine, down to ``1e-9`` relative and below: a small damping times a small distance
 #: (the damped cases of ``tests/hqp/test_hqp_degenerate.py``: a few in a thousand hierarchies
@@ -169,7 +169,7 @@ def _qp(
     polish: int = 0,
 ) -> FloatArray:
     """``min 1/2 v^T P v + q^T v  s.t.  G v <= h, Aeq v = beq``, ``v`` of shape ``(nv,)``;
-    ``polish``: the crossover's active-set corrections (:func:`_crossover`).
+    ``polish``: the crossover's active-set corrections (``_crossover``).
 
     Raises:
         RuntimeError: the solver failed.
@@ -421,10 +421,10 @@ def _strongly_active(
 
     ``g = 2 A^T (A x - b) + 2 C^T w(x) + 2 lam2 x`` is the gradient of the level's objective
     with its slacks ``w(x) = C x - clip(C x, lower, upper)`` eliminated (a ``C^1`` function of
-    ``x``; the factor 2 of :func:`_level_qp`). The KKT conditions of the level over the kept
+    ``x``; the factor 2 of ``_level_qp``). The KKT conditions of the level over the kept
     set are ``g + E^T mu + S^T nu = 0``, ``mu`` free on the kept equalities ``E`` (reduced to
     independent rows), ``nu >= 0`` on the kept inequality rows active at ``x`` (``S``, the
-    outward normals, :func:`_active_rows`), solved as the bounded least squares
+    outward normals, ``_active_rows``), solved as the bounded least squares
     ``min ||g + E^T mu + S^T nu||^2, nu >= 0`` (:func:`scipy.optimize.lsq_linear`, BVLS: an
     active-set method, exact on these small problems). The rows with
     ``nu > STRONG_MU * max(1, ||g||)`` are held.
@@ -527,10 +527,10 @@ def reference_solve(
     positive multiplier at its bound) and is not imposed; for a damped level it is part of
     the definition (otherwise the levels below could move a row that the damped level holds,
     and no single working set would represent the solution). The multipliers are computed
-    here, independently of the level's QP solver, by :func:`_strongly_active`: the gradient
+    here, independently of the level's QP solver, by ``_strongly_active``: the gradient
     ``g`` of the level's objective at ``x_k*`` (its slacks ``w_k(x)`` eliminated,
     ``g = 2 A_k^T (A_k x - b_k) + 2 C_k^T w_k(x) + 2 lambda_k^2 x``, the factor convention of
-    :func:`_level_qp`) is balanced by the kept equalities (free multipliers) and the kept
+    ``_level_qp``) is balanced by the kept equalities (free multipliers) and the kept
     inequality rows active at ``x_k*`` (non-negative multipliers) in a bounded least squares;
     the rows whose multiplier exceeds ``STRONG_MU * max(1, ||g||)`` are held. (When the
     multipliers are not unique, the set held does not depend on the multiplier vector:
@@ -550,7 +550,7 @@ def reference_solve(
             ``Level.damping`` (when not ``None``) overrides it. 0: undamped.
         exact: Make the reference exact on more levels: the crossover after each
             interior-point solve may correct its active set up to ``EXACT_POLISH`` times
-            (:func:`_crossover`), and a level's rows with ``lower == upper`` are posed as
+            (``_crossover``), and a level's rows with ``lower == upper`` are posed as
             equalities ``C_i x - w_i = lower_i`` rather than two opposite inequalities.
             Without it, the crossover fails on many levels (a non-unique minimiser, rows
             with equal bounds, tiny multipliers) and the interior point's solution is kept,

@@ -60,6 +60,7 @@ __all__ = [
     "recording_metadata",
 ]
 
+#: Version of the recording's format, written in the file's metadata (its ``"format"``).
 FORMAT_VERSION = 1
 METADATA_KEY = b"hqp_dex.recording"
 COLUMNS = (
@@ -317,11 +318,16 @@ class RecordedHierarchy:
     """One recorded solve.
 
     Attributes:
-        tick: Control tick. t: Time [s]. phase: The controller's phase.
-        transition: A transition ran at this tick. solve: ``"tick"`` or ``"transition x^"``.
-        n: Variables. levels: The hierarchy, highest priority first.
+        tick: Control tick.
+        t: Time [s].
+        phase: The controller's phase.
+        transition: A transition ran at this tick.
+        solve: ``"tick"`` or ``"transition x^"``.
+        n: Variables.
+        levels: The hierarchy, highest priority first.
         x: The recorded solution ``(n,)`` (``None``: the solve failed).
-        status: ``satisfied``, ``least_violation`` or ``failed``. path: The solver's path.
+        status: ``satisfied``, ``least_violation`` or ``failed``.
+        path: The solver's path.
         time_us: Wall time of the solve [us].
     """
 

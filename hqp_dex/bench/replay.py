@@ -181,7 +181,8 @@ class ReplayResult:
     Attributes:
         rows: One dict per solve: index, tick, t, phase, transition, binding, solve, n, method,
             mode, ok, error, time_us, dx, lex_gap, and ``<accuracy>`` success flags.
-        methods: The methods, in order. metadata: The recording's metadata.
+        methods: The methods, in order.
+        metadata: The recording's metadata.
     """
 
     rows: list[dict[str, Any]]

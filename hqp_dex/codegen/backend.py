@@ -52,8 +52,8 @@ BACKENDS: tuple[Backend, ...] = ("c", "vm")
 """The evaluation backends of a fused function (see the module's docstring)."""
 
 LOOP_BACKENDS = ("python", "vm", "c")
-"""What the loop's parts accept: ``"python"`` (their Pinocchio/numpy reference) or one of
-:data:`BACKENDS` (their fused functions)."""
+"""The backends the loop's parts accept, ``"python"`` (their Pinocchio/numpy reference) or one
+of :data:`BACKENDS` (their fused functions)."""
 
 COMPILE_FLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared")
 """Flags of the compiled backend's build (part of the cache key)."""

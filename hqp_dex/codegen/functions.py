@@ -127,14 +127,14 @@ def library_functions(
     """The functions the C library of a grasp scenario exports.
 
     Args:
-        scene: A built grasp scenario (:class:`~hqp_dex.scenario.GraspScene`: ``robot``,
+        scene: A built grasp scenario (:class:`~hqp_dex.scenario.grasp.GraspScene`: ``robot``,
             ``system``, ``surface``).
         prefix: The C prefix of every symbol (a valid identifier).
         tasks: The controllers' tasks; those with a symbolic form
             (:meth:`~hqp_dex.tasks.Task.symbolic`) are exported.
         second_stage: The controller's :class:`~hqp_dex.control.ParallelForcePosition`
             (its gains are constants of the generated code), or ``None``.
-        plant: The scenario's :class:`~hqp_dex.sim.Plant` (its robot and surface are
+        plant: The scenario's :class:`~hqp_dex.sim.plant.Plant` (its robot and surface are
             constants, the physical parameters an input), or ``None``.
         limits: The controller's limits (or their
             :class:`~hqp_dex.constraints.WeightedCostSum`): their cost and gradient are

@@ -91,7 +91,7 @@ class FingerCollision(Limit):
         self._fused_model: object = None
 
     def pair_expressions(self, kin: SymbolicKinematics) -> tuple[list[Any], list[Any]]:
-        """The symbolic form of :meth:`distance_rows` for every couple (in :attr:`pairs`
+        """The symbolic form of :meth:`distance_rows` for every couple (in ``pairs``
         order): distances ``d_ii'`` and rows ``(p_i - p_i')^T (J_P,i - J_P,i') / d_ii'`` of every
         couple, as expressions of ``kin.q``."""
         import casadi as ca

@@ -96,7 +96,7 @@ class Limit(ABC):
 
     - the analytical law (eq. 17 with the supervisor of section 4) takes its **cost form**,
       :meth:`evaluate` (value, parametrisation and gradient, eqs. 18-19), summed with the
-      weight :attr:`weight` (``gamma_cs`` of eq. 19) by :class:`WeightedCostSum`;
+      weight ``weight`` (``gamma_cs`` of eq. 19) by :class:`WeightedCostSum`;
     - the hierarchy of QPs takes its **rows**, :meth:`rows`: bounds and general rows of
       ``q~_dot`` on the hard level, a velocity damper with the limit's own parameters.
 

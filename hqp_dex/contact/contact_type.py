@@ -6,13 +6,13 @@ ball-and-socket pair between the finger frame and the contact frame. Depending o
 type, some of them are constant during a task; the *passive joints* ``eta_i`` of the extended
 finger are the ones that vary (``n_ci <= 5`` spatial, ``<= 2`` planar):
 
-==========================  ================================  ===================
-contact type                varying (spatial)                 varying (planar)
-==========================  ================================  ===================
+==========================  ===================================  ==================
+contact type                varying (spatial)                    varying (planar)
+==========================  ===================================  ==================
 hard finger, no friction    ``u, v, theta_1, theta_2, theta_3``  ``u, theta``
-hard finger with friction   ``theta_1, theta_2, theta_3``         ``theta``
-soft finger                 ``theta_1, theta_2``                  ``theta``
-==========================  ================================  ===================
+hard finger with friction   ``theta_1, theta_2, theta_3``        ``theta``
+soft finger                 ``theta_1, theta_2``                 ``theta``
+==========================  ===================================  ==================
 
 In the plane the only contact angle is the rotation about the normal to the plane, a swing
 motion: there is no twist about the contact normal, so a soft finger is kinematically a hard
@@ -36,11 +36,11 @@ class ContactType(Enum):
     """Contact model of a fingertip (section 2.2)."""
 
     HARD_FRICTIONLESS = "hard_frictionless"
-    """Hard finger without friction: the tip slides and rotates; all contact variables vary."""
+    """Hard finger without friction. The tip slides and rotates; all contact variables vary."""
     HARD_FRICTION = "hard_friction"
-    """Hard finger with friction: no sliding (``xi`` constant), free rotation."""
+    """Hard finger with friction. No sliding (``xi`` constant), free rotation."""
     SOFT_FINGER = "soft_finger"
-    """Soft finger: no sliding and no twist about the normal (``xi`` and ``theta_3`` constant)."""
+    """Soft finger. No sliding and no twist about the normal (``xi`` and ``theta_3`` constant)."""
 
     @classmethod
     def parse(cls, value: ContactType | str) -> ContactType:

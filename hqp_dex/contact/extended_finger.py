@@ -22,7 +22,8 @@ moment-arm operator of the space (``S(r)`` in 3-D):
     J_eta   = [-(J_xi + J'_xi), J_theta]  (columns of the varying contact variables)
     J_delta_l = [[R_o n^o], [0]]
 
-where ``R`` acting on angular rows means :meth:`Space.angular_map` (``1`` in the plane).
+where ``R`` acting on angular rows means :meth:`~hqp_dex.spaces.Space.angular_map` (``1`` in
+the plane).
 
 Corrections to the printed equations (verified by the finite-difference tests of eq. 12):
 

@@ -47,9 +47,12 @@ class ForcePositionGains:
     """Gains of eq. (16) and of the joint PD.
 
     Attributes:
-        k_P: Position gain [N/m]. k_F: Proportional force gain [-]. k_I: Integral force gain
-            [1/s]. k_d: Finger joint damping [N m s/rad]. trunk_kp: Joint stiffness of the
-            other joints [N m/rad]. trunk_kd: Their damping [N m s/rad].
+        k_P: Position gain [N/m].
+        k_F: Proportional force gain [-].
+        k_I: Integral force gain [1/s].
+        k_d: Finger joint damping [N m s/rad].
+        trunk_kp: Joint stiffness of the other joints [N m/rad].
+        trunk_kd: Their damping [N m s/rad].
         trunk_force_feedforward: Whether the other joints also receive ``J^T f_d`` of the
             desired contact forces (the load of the held object, which their PD would otherwise
             take up as a position error).

@@ -36,7 +36,7 @@ in conflict. Here the same task and constraint objects build, every tick, a hier
    analytical law clips its command) or inequalities (manipulability
    ``dw_i/dq q_dot >= K_w (w_bar - w_i)``, ``w_i >= w_bar``, eqs. 29-30, near the threshold);
    consecutive tasks of one ``group`` share a level (the manipulability of every finger). A
-   task's inequality rows are rate-bounded like its equalities (:meth:`HQPStage._bounded_lower`),
+   task's inequality rows are rate-bounded like its equalities (``HQPStage._bounded_lower``),
    and a task's ``damping`` damps its level (the largest of a group's).
 4. **regularisation**: among the lexicographic optima, the one of least weighted norm
    ``q~_dot^T W q~_dot`` (the ``W`` of eq. 15's weighted pseudo-inverse) — the solver's own
@@ -175,10 +175,10 @@ class LevelStats:
     """Per-level solve statistics over a run.
 
     Attributes:
-        solves: Solves that held the level. iterations: Their iterations (QP iterations
-        plus equality-constrained solves). fallbacks: Solves where the primary backend
-        failed on the level. unsatisfied: Solves that left the level unmet (least
-        violation).
+        solves: Solves that held the level.
+        iterations: Their iterations (QP iterations plus equality-constrained solves).
+        fallbacks: Solves where the primary backend failed on the level.
+        unsatisfied: Solves that left the level unmet (least violation).
     """
 
     solves: int = 0
@@ -616,7 +616,7 @@ class HQPStage:
         singularity (``R`` small: the task nearly dependent on the rows above) ``alpha``
         shrinks and the velocity stays bounded; a task dependent on the rows above (``R``
         below the rank tolerance relative to ``A_y``) keeps what the levels above do.
-        Inequality rows get the same bound on their own (:meth:`_bounded_lower`); they do not
+        Inequality rows get the same bound on their own (``_bounded_lower``); they do not
         reduce the projector of the levels below."""
         R = A_y @ P
         RRt = R @ R.T
@@ -682,7 +682,7 @@ class HQPStage:
         s: FloatArray,
     ) -> FloatArray:
         """The lower bounds of a task's inequality rows ``C_y y >= lower``, rate-bounded as
-        :meth:`_bounded_target` bounds an equality's target: for the rows that ask more than
+        ``_bounded_target`` bounds an equality's target: for the rows that ask more than
         the levels above already do (``r = lower - C_y y_acc > 0``), the least-norm velocity
         that meets them in the directions left free, ``du = (C_y P)^+ r``, sets
         ``alpha = 1 / sqrt(1 + (|s * du| / max_rate)^2)`` and the bounds become

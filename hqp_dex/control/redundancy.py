@@ -1,7 +1,7 @@
 """Redundancy resolution of the first stage: the complete law of section 4.2.
 
 With the main task of eq. (15) on top, secondary tasks ``h = 1..m`` in priority order and the
-overall constraint cost ``C_Sigma`` (eq. 19):
+overall constraint cost ``C_Sigma`` (eq. 19)::
 
     q~_dot = J~^+ G^T (v~_od + K_o e~_o)
              + sum_h rho_h N(J^A_h) J_h^+ K_h e_h
@@ -60,7 +60,7 @@ def _gram_solve(J: FloatArray, JW: FloatArray, rhs: FloatArray) -> FloatArray | 
     """``(J W^-1 J^T)^-1 rhs`` for a non-empty ``J`` ``(m, n)`` and ``JW = J W^-1``: one division
     for one row (``0`` for a row below ``RANK_TOL``), one LAPACK Cholesky solve for a
     well-conditioned Gram matrix, ``None`` when it is rank deficient or ill-conditioned (the
-    truncated SVD of :func:`_svd_pinv` then)."""
+    truncated SVD of ``_svd_pinv`` then)."""
     A = JW @ J.T
     scale = float(np.trace(A))
     if A.shape[0] == 1:

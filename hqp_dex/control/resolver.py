@@ -36,8 +36,9 @@ class TaskEvent:
     a solver failure).
 
     Attributes:
-        t: Time [s]. task: The task, finger or phase concerned. kind: ``"inserted"``,
-        ``"removed"``, ``"contact"``, the phase's name, ``"failure"``, ...
+        t: Time [s].
+        task: The task, finger or phase concerned.
+        kind: ``"inserted"``, ``"removed"``, ``"contact"``, the phase's name, ``"failure"``, ...
         reason: Why (the equation and the values that decided it).
         C_predicted: The predicted ``C_Sigma`` of eq. (21) or (24), when it decided.
         P: The criteria ``P_h`` of eq. (22) of the candidate tasks (removals).

@@ -18,10 +18,10 @@ Every control tick (period ``dt``, zero-order hold on the torques):
    (:mod:`hqp_dex.control.force_planner`); the other tips in contact keep their nominal force.
 4. *First stage.* ``J~^+ G^T (v~_od + K_o e~_o)`` (eq. 15), the motion of the free tips (approach
    or retreat) in its null space, then the secondary tasks, by one of two resolvers
-   (:class:`SecondaryResolver`): the complete law of section 4.2 under the three-layer
-   supervisor (eqs. 17-24, :mod:`hqp_dex.control.supervisor`), or the hierarchy of QPs of
-   :mod:`hqp_dex.control.hqp_stage`, which takes the main task and the free tips' motion as
-   its own levels. The references ``(q_d, eta_d)`` are integrated.
+   (:class:`~hqp_dex.control.resolver.Resolver`): the complete law of section 4.2 under the
+   three-layer supervisor (eqs. 17-24, :mod:`hqp_dex.control.supervisor`), or the hierarchy of
+   QPs of :mod:`hqp_dex.control.hqp_stage`, which takes the main task and the free tips' motion
+   as its own levels. The references ``(q_d, eta_d)`` are integrated.
 5. *Second stage* (eq. 16) on the finger joints, joint PD on the others.
 
 The integral of the force errors of the holding tips acts only on their *internal* (squeezing)
@@ -186,7 +186,7 @@ class TwoStageController:
     In space the holders' forces are planned by
     :func:`~hqp_dex.control.force_planner.plan_holding_forces_spatial` (soft fingers transmit
     a moment about their normal) and their tangential parts are fed forward as world vectors
-    (:attr:`tangential_desired` ``(N, 3)``); the givers of a transfer ramp their normal
+    (``tangential_desired`` ``(N, 3)``); the givers of a transfer ramp their normal
     forces only.
     """
 
@@ -350,7 +350,8 @@ class TwoStageController:
         """Evaluate the fused parts of the tick by ``backend``: ``"python"`` (Pinocchio, the
         reference), ``"vm"`` or ``"c"``: the second stage (eq. 16) as one function
         (:meth:`ParallelForcePosition.use_backend`) and the closure matrices of eq. (14) as one
-        function per grasp system (:meth:`GraspSystem.use_backend`, through the VM); of the
+        function per grasp system
+        (:meth:`~hqp_dex.contact.grasp_system.GraspSystem.use_backend`, through the VM); of the
         first stage, through the resolver's ``use_backend``, the tasks and limits that have a
         fused form (the manipulability of eq. 29, the palm distance of eq. 32, the finger
         distances of eqs. 34-35) and the supervisor's ``C_Sigma`` with its gradient
@@ -737,7 +738,7 @@ class TwoStageController:
         the contact points, or retreat), and the free tips' position Jacobians ``J_a``.
 
         An approaching tip's velocity is its speed-limited motion towards the target plus the
-        target's own velocity on the moving desired object (:meth:`_point_velocity`), so that
+        target's own velocity on the moving desired object (``_point_velocity``), so that
         it touches at ``contact_speed`` relative to the object. The motion is a task of lower
         priority than the grasp closure: with ``v_a`` those velocities,
         ``N_o sigma = N_o (J_a N_o)^+ (v_a - J_a main)`` (damped), the velocity of the null space

@@ -1,4 +1,4 @@
-"""QP backends that solve one level of the cascade (a :class:`~hqp_dex.hqp.problem.LevelQP`).
+r"""QP backends that solve one level of the cascade (a :class:`~hqp_dex.hqp.problem.LevelQP`).
 
 * ``"proxsuite"``: ProxQP through proxsuite's native dense API (Bambade et al., *PROX-QP: Yet
   another Quadratic Programming Solver for Robotics and beyond*, RSS 2022). One
@@ -9,7 +9,7 @@
   ``"daqp"``, ``"osqp"``, ``"piqp"``, ``"proxqp"``, ``"quadprog"``, ...), called through
   :func:`qpsolvers.solve_problem` with accuracy settings tighter than the solvers' defaults.
 
-The level QP has a positive *semi*definite Hessian (a task with fewer rows than free
+The level QP has a positive *semi*\ definite Hessian (a task with fewer rows than free
 directions). Backends that need a definite one (quadprog's Goldfarb–Idnani method) get
 ``H + eps I`` on the reduced coordinates; the cascade restores exactness afterwards by an
 active-set refinement (:mod:`hqp_dex.hqp.refine`) whose KKT conditions are checked on the
@@ -179,9 +179,9 @@ class QpsolversBackend:
     Args:
         solver: qpsolvers name of the solver.
         settings: Solver keyword arguments, added to (and overriding)
-            :data:`QPSOLVERS_SETTINGS`.
+            ``QPSOLVERS_SETTINGS``.
         regularization: ``eps`` added to the Hessian's reduced-coordinate block for solvers
-            that need a definite Hessian (:data:`NEEDS_DEFINITE`), relative to its largest
+            that need a definite Hessian (``NEEDS_DEFINITE``), relative to its largest
             diagonal entry.
     """
 

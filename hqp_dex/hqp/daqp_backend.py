@@ -130,7 +130,7 @@ class DaqpHierarchical:
         self, levels: Sequence[Level]
     ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.intc]]:
         """DAQP's data for ``levels``: ``(A, bupper, blower, break_points)``
-        (:func:`stack_levels`)."""
+        (``stack_levels``)."""
         return stack_levels(levels, self.n)
 
     def solve(self, levels: Sequence[Level]) -> DaqpOutcome:

@@ -46,6 +46,7 @@ KKT verification, stage by stage (each level, then the minimal-norm stage)
       keeps the row active; for a damped stage this is the definition of the damped problem,
       :mod:`~hqp_dex.hqp.solver`) and rows with a slack, which are equalities for the levels
       below (every optimum of their level has the same slack).
+
     Once the rows fixed so far span every direction, the stages below cannot move ``x``.
 
 Rows held for the stages below a releasing one
@@ -85,10 +86,11 @@ BoolArray = NDArray[np.bool_]
 
 __all__ = ["DONE", "NOT_THIS_PATH", "hcod_active_set", "warm_up"]
 
-#: Status of :func:`hcod_active_set`: solved and KKT-verified.
+#: Status of :func:`hcod_active_set` when solved and KKT-verified.
 DONE = 1
-#: Status of :func:`hcod_active_set`: not solved here (iteration limit, a damped level whose
-#: minimiser leaves the working set, multipliers that cannot be verified, non-finite data).
+#: Status of :func:`hcod_active_set` when not solved here (iteration limit, a damped level
+#: whose minimiser leaves the working set, multipliers that cannot be verified, non-finite
+#: data).
 NOT_THIS_PATH = 0
 
 _VERIFIED = -1

@@ -193,7 +193,7 @@ class Level:
 
     @property
     def n_rows(self) -> int:
-        """Number of rows, equality and inequality: ``m + p``."""
+        """Number of rows, equality and inequality (``m + p``)."""
         return self.m + self.p
 
     def residual(self, x: FloatArray) -> FloatArray:
@@ -277,7 +277,7 @@ def _convert(name: str, value: ArrayLike, shape: tuple[int | None, ...]) -> Floa
 
 def _rows(label: str, name: str, M: ArrayLike, n: int | None) -> FloatArray:
     """``A`` or ``C`` as a float64 matrix of ``n`` columns: a float64 ndarray of the right
-    shape as it is (the fast path), anything else through :func:`_matrix`."""
+    shape as it is (the fast path), anything else through ``_matrix``."""
     if type(M) is np.ndarray and M.dtype == _F64 and M.ndim == 2:
         if n is not None and M.shape[1] != n:
             raise ShapeError(f"{label}.{name}", (None, n), M.shape)
@@ -321,7 +321,7 @@ def _diagnose(
 def _scan_rows(A: FloatArray, b: FloatArray, C: FloatArray, lo: FloatArray, up: FloatArray) -> bool:
     """Whether ``A``, ``b`` and ``C`` are finite and ``lo <= up`` with ``lo < +inf`` and
     ``up > -inf`` everywhere (NaN bounds fail the comparisons): the checks of
-    :class:`Level`, in one pass, compiled by :func:`_compile_scan`."""
+    :class:`Level`, in one pass, compiled by ``_compile_scan``."""
     rows, cols = A.shape
     for i in range(rows):
         for j in range(cols):
@@ -348,7 +348,7 @@ _SCAN: list[ScanFn] = []
 
 
 def _compile_scan() -> ScanFn:
-    """:func:`_scan_rows` compiled (or loaded from numba's cache) once per process, at the
+    """``_scan_rows`` compiled (or loaded from numba's cache) once per process, at the
     first :class:`Level`: one signature for any layout (contiguous or strided, writeable or
     read-only float64 arrays), so that no input compiles another specialisation."""
     import numba

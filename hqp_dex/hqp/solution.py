@@ -240,7 +240,7 @@ class HierarchySolution:
 
     @property
     def met(self) -> tuple[bool, ...]:
-        """Per level, whether every residual and slack is within :attr:`satisfied_tol`."""
+        """Per level, whether every residual and slack is within ``satisfied_tol``."""
         return self._norms[3]
 
     @cached_property
@@ -322,7 +322,7 @@ def _level_norms(levels: Sequence[Level], x: FloatArray, tol: float) -> FloatArr
     """Per level ``k``: ``||A_k x - b_k||``, ``||w_k||``, their root sum of squares and
     ``1.0`` if met (else ``0.0``), as the rows of a ``(4, levels)`` array: the equality rows
     of all levels then their inequality rows, stacked, one product with ``x``, then one
-    compiled loop over the rows (:func:`_segment_norms`)."""
+    compiled loop over the rows (``_segment_norms``)."""
     signature = tuple([(lv.m, lv.p) for lv in levels])
     off = _OFFSETS.get(signature)
     if off is None:
@@ -370,7 +370,7 @@ def _segment_norms(
     ``c_off[k]:c_off[k + 1]`` (``t`` their lower bounds there, ``up[i - c_off[0]]`` their
     upper ones), their root sum of squares, and whether every entry of both is within
     ``tol`` (``1.0``/``0.0``; NaN is not), into the rows of ``out`` ``(4, levels)``;
-    compiled by :func:`_compile_segment_norms`."""
+    compiled by ``_compile_segment_norms``."""
     first = c_off[0]
     for k in range(a_off.shape[0] - 1):
         met = True
@@ -407,7 +407,7 @@ _SEGMENT_NORMS: list[NormsFn] = []
 
 
 def _compile_segment_norms() -> NormsFn:
-    """:func:`_segment_norms` compiled (or loaded from numba's cache) once per process, for
+    """``_segment_norms`` compiled (or loaded from numba's cache) once per process, for
     one signature that takes any layout of float64 arrays (no other specialisation)."""
     import numba
     from numba import types

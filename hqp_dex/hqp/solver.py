@@ -497,7 +497,7 @@ def solve_hierarchy(
     The result is that of a newly built ``HierarchicalSolver(n, solver=solver,
     damping=damping, **options)``, bit for bit. To spare the set-up, the solvers are kept
     between calls: per thread (so that calls from several threads never share one), at most
-    :data:`ONE_SHOT_SOLVERS` of them, one per combination of arguments (``n``, ``solver``,
+    ``ONE_SHOT_SOLVERS`` of them, one per combination of arguments (``n``, ``solver``,
     ``damping`` and the options); each is :meth:`~HierarchicalSolver.reset` before it is used
     again, so that no warm start from an earlier call changes the work done or the result.
     Options whose values are not plain immutable data (numbers, strings, tuples, lists and

@@ -21,7 +21,7 @@ above, within their bounds):
   rows have the sign of an active inequality: ``<= 0`` at an upper bound, ``>= 0`` at a lower
   one (rows with ``lower = upper`` either sign).
 
-The check (:func:`_verify`) expands each gradient on the leading stacked rows of the levels
+The check (``_verify``) expands each gradient on the leading stacked rows of the levels
 above (at most the first ``min(n, M)``, which are independent, so that the expansion is
 unique); levels met exactly have a zero gradient. A sign check on those coefficients is
 sufficient; it is also necessary while the levels above have independent rows. Once a

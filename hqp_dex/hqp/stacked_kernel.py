@@ -23,7 +23,7 @@ case needs several decompositions. The algorithm is the one of the Python refere
   active set instead of the ``O(n^2 M)`` of a new factorization, which is done again only
   after ``8 n`` rotations have accumulated.
 
-KKT verification (:func:`_verify`) of a candidate at which every inequality row holds: for
+KKT verification (``_verify``) of a candidate at which every inequality row holds: for
 each stage (each level with equality rows, then the minimal-norm stage) the gradient of the
 stage objective (``A_k^T (A_k x - b_k)``, then ``x``) is expanded on the leading stacked rows
 (those of the levels above, at most the first ``min(n, M)``, which are independent): the
@@ -46,9 +46,9 @@ BoolArray = NDArray[np.bool_]
 
 __all__ = ["DONE", "NOT_THIS_PATH", "apply_reflector", "stacked_active_set", "warm_up"]
 
-#: Status of :func:`stacked_active_set`: solved and KKT-verified.
+#: Status of :func:`stacked_active_set` when solved and KKT-verified.
 DONE = 1
-#: Status of :func:`stacked_active_set`: the conditions of the stacked path do not hold
+#: Status of :func:`stacked_active_set` when the conditions of the stacked path do not hold
 #: (dependent rows, a level left with a non-zero slack, no feasible start, iteration limit).
 NOT_THIS_PATH = 0
 
@@ -291,7 +291,7 @@ def _givens(
 def _givens_row(
     Lm: FloatArray, c: int, i: int, ist: IntArray, gi: IntArray, gc: FloatArray, gs: FloatArray
 ) -> bool:
-    """:func:`_givens` on row ``c`` of ``L``."""
+    """``_givens`` on row ``c`` of ``L``."""
     b = Lm[c, i + 1]
     if b == 0.0:
         return True
@@ -933,7 +933,7 @@ def _refactor_and_solve(
     xw: FloatArray,
 ) -> tuple[bool, int]:
     """After a change of the working set whose update gave ``ok``: a full factorization of
-    the stack when the update failed, then :func:`_solve`; ``(ok, exact)``."""
+    the stack when the update failed, then ``_solve``; ``(ok, exact)``."""
     if not ok:
         ok = _full(
             A, b, a_off, C, lo, up, c_off, w_rows, w_up, nw, a_rn2, c_rn2, rank_tol, S, tau,

@@ -45,7 +45,10 @@ def rod_inertia(
     """Inertia of a uniform rod from the origin to ``length * axis`` (unit ``axis``).
 
     Args:
-        mass: [kg]. length: [m]. axis: direction of the rod in the body frame. radius: [m].
+        mass: [kg].
+        length: [m].
+        axis: direction of the rod in the body frame.
+        radius: [m].
     """
     a = np.asarray(axis, dtype=np.float64)
     a = a / np.linalg.norm(a)
@@ -308,7 +311,7 @@ def build_dual_arm_hands(
     pointing sideways, away from the torso. Each arm has seven joints (axes
     ``z y z y z y z`` with the offsets ``arm_offsets`` along its ``z``, a DLR/KUKA-like
     layout) and ends in a palm frame (``r_palm``, ``l_palm``). Each hand has the three fingers
-    of :data:`HAND_FINGERS`, each of four joints: an abduction about its base ``z`` and three
+    of ``HAND_FINGERS``, each of four joints: an abduction about its base ``z`` and three
     flexions about ``y``, phalanges along ``x``. The finger frames ``Sigma_f`` (where the pads
     are attached) are the distal ends: ``r_f1, r_f2, r_f3, l_f1, l_f2, l_f3``, in that order.
     Joint names: ``torso_j1..3``, ``r_arm_j1..7``, ``r_f1_j1..4``, ..., ``l_f3_j1..4``.

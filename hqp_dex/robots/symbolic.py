@@ -182,7 +182,7 @@ class SymbolicKinematics:
     # ------------------------------------------------------------------ expressions
 
     def placement(self, frame: str) -> tuple[Any, Any]:
-        """Placement of ``frame`` in the base frame, as expressions of :attr:`q`.
+        """Placement of ``frame`` in the base frame, as expressions of ``q``.
 
         Returns:
             Position ``(dim_p, 1)`` [m] and rotation ``(dim_p, dim_p)``, SX.
@@ -262,7 +262,7 @@ class SymbolicKinematics:
 
     def nonlinear_effects(self, v: Any) -> Any:
         """Coriolis, centrifugal and gravity torques ``C(q, v) v + g(q)`` of eq. (16), ``(nq,
-        1)`` SX of :attr:`q` and the velocity ``v`` ``(nq, 1)`` [rad/s or m/s] (Pinocchio's
+        1)`` SX of ``q`` and the velocity ``v`` ``(nq, 1)`` [rad/s or m/s] (Pinocchio's
         ``nonLinearEffects``): the recursive Newton-Euler algorithm with zero acceleration and
         the base accelerated by ``-g``, in each joint's own frame (linear in the number of
         joints, unlike differentiating ``M``)."""

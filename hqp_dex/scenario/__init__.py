@@ -53,7 +53,8 @@ __all__ = [
 
 
 EXTENDS = "extends"
-"""Top-level key of a variant file: the file it modifies (a path relative to the variant)."""
+"""Top-level key of a variant file, naming the file it modifies (a path relative to the
+variant)."""
 
 
 def load_toml(

@@ -83,7 +83,7 @@ SCENARIO = Table(
         "description": Text(default=""),
     }
 )
-"""``[scenario]``: its name, its space (planar) and a one-line description."""
+"""The ``[scenario]`` table, with its name, its space (planar) and a one-line description."""
 
 PADS = Table(
     {
@@ -92,7 +92,7 @@ PADS = Table(
         "damping": Quantity("damping", minimum=0.0),
     }
 )
-"""``[pads]``: the soft pad of every tip (``l``, ``k``, ``d`` of section 5.2)."""
+"""The ``[pads]`` table, with the soft pad of every tip (``l``, ``k``, ``d`` of section 5.2)."""
 
 FINGERS = TableList(
     Table(
@@ -103,7 +103,7 @@ FINGERS = TableList(
     ),
     min_items=1,
 )
-"""``[[fingers]]``: the contact type of every tip (section 2.2)."""
+"""The ``[[fingers]]`` tables, with the contact type of every tip (section 2.2)."""
 
 INITIAL = Table(
     {
@@ -111,7 +111,8 @@ INITIAL = Table(
         "approach_distance": Quantity("length", minimum=0.0),
     }
 )
-"""``[initial]``: the tips that hold at the start; how far the others start from the object."""
+"""The ``[initial]`` table, with the tips that hold at the start and how far the others start
+from the object."""
 
 PLANT = Table(
     {
@@ -124,8 +125,8 @@ PLANT = Table(
         "seed": Quantity(integer=True, minimum=0),
     }
 )
-"""``[plant]``: Coulomb friction per tip, the stick spring, the force sensors (noise, bias,
-delay in steps)."""
+"""The ``[plant]`` table, with Coulomb friction per tip, the stick spring, the force sensors
+(noise, bias, delay in steps)."""
 
 CONTROLLER = Table(
     {
@@ -154,7 +155,8 @@ CONTROLLER = Table(
         "trunk_kd": Quantity("joint_damping", minimum=0.0),
     }
 )
-"""``[controller]``: the two-stage controller (:class:`~hqp_dex.control.ControllerConfig`)."""
+"""The ``[controller]`` table, with the two-stage controller's parameters
+(:class:`~hqp_dex.control.ControllerConfig`)."""
 
 
 SUPERVISOR = Table(
@@ -167,7 +169,7 @@ SUPERVISOR = Table(
         "min_dwell": Quantity("time", minimum=0.0),
     }
 )
-"""``[supervisor]``: the thresholds and gains of section 4
+"""The ``[supervisor]`` table, with the thresholds and gains of section 4
 (:class:`~hqp_dex.control.supervisor.SupervisorConfig`)."""
 
 

@@ -51,7 +51,7 @@ def run_scenario(
         plant: The plant to control instead of ``scenario.build_plant(seed)`` (a study's
             plant built from the perturbed scenario while the controller keeps the nominal
             model: :mod:`hqp_dex.study`), with the backend its caller chose
-            (:meth:`~hqp_dex.sim.Plant.use_backend`; ``backend`` is then the controller's).
+            (:meth:`~hqp_dex.sim.plant.Plant.use_backend`; ``backend`` is then the controller's).
         backend: How the plant's steps and the second stage are evaluated: ``"c"``
             (compiled, cached), ``"vm"`` (CasADi's virtual machine), ``"python"`` (the
             Pinocchio/numpy reference), or ``None`` for ``"c"`` where a C compiler is found,

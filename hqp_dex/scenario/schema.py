@@ -41,6 +41,7 @@ class _Required:
         return "REQUIRED"
 
 
+#: The ``default`` of a field that has none (the field must be given in the file).
 REQUIRED: Any = _Required()
 
 

@@ -18,7 +18,8 @@ from hqp_dex.exceptions import HqpDexError
 
 __all__ = ["DIMENSIONS", "UnitError", "parse_quantity"]
 
-# dimension -> unit -> factor to SI
+#: The units a scenario value of each dimension may be written in, with their factor to SI
+#: (dimension -> unit -> factor to SI; the first unit of each dimension is the SI one).
 DIMENSIONS: dict[str, dict[str, float]] = {
     "dimensionless": {"": 1.0},
     "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3},

@@ -31,6 +31,7 @@ from hqp_dex.exceptions import SolverError, UnknownNameError
 
 __all__ = ["FAULT_KINDS", "Fault", "FaultInjector", "draw_fault"]
 
+#: The kinds of fault a study draws from, in turn (see :func:`draw_fault`).
 FAULT_KINDS = (
     "sensor_stuck",
     "sensor_zero",

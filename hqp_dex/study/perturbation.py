@@ -107,7 +107,7 @@ CATALOGUE: tuple[FactorSpec, ...] = (
     FactorSpec("object_angle", "offset", "object.angle", "angle", "rad", "plant",
                "initial object orientation offset [rad]"),
 )  # fmt: skip
-"""Every factor a model may draw (its index in this tuple seeds its stream: append only)."""
+"""Every factor a model may draw (its index in this tuple seeds its stream; append only)."""
 
 _BY_NAME = {f.name: f for f in CATALOGUE}
 _NOISE_STREAM = 1013  # the sensor noise's stream (fixed: the catalogue may grow)
@@ -134,7 +134,7 @@ DEFAULT_MODEL: dict[str, dict[str, Any]] = {
     "object_y": {"range": ["-0.5 mm", "0.5 mm"]},
     "object_angle": {"range": ["-0.2 deg", "0.2 deg"]},
 }
-"""The default perturbation model of ``hqp-dex study`` (README: what each range covers)."""
+"""The default perturbation model of ``hqp-dex study`` (the README says what each range covers)."""
 
 
 @dataclass(frozen=True)

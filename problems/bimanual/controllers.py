@@ -52,8 +52,8 @@ __all__ = [
 ]
 
 PHASES = ("hold", "transfer", "released")
-"""The phases: hand 1 holds and carries while hand 2 joins and slides; hand 2 takes the load;
-hand 1 has let go."""
+"""The phases, in order. Hand 1 holds and carries while hand 2 joins and slides; hand 2 takes
+the load; hand 1 has let go."""
 
 
 class CarryTrajectory:

@@ -17,6 +17,7 @@ BIMANUAL_FILE = Path(__file__).resolve().parent.parent / "bimanual.toml"
 
 _unit = Quantity(minimum=0.0, maximum=1.0, exclusive=True)
 
+#: The schema of the parameter file ``problems/bimanual.toml``, validated on load.
 SCHEMA = Table(
     {
         "scenario": Table(

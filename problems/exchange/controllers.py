@@ -160,8 +160,8 @@ def build_hqp_stage(sc: ExchangeSystem, *, transition: str | None = None) -> HQP
 
 
 PHASES = ("phase 1", "transfer", "released")
-"""The exchange's phases: the paper's phase 1 (hold, tips 3-4 approach and slide), then the
-handover (beyond the paper)."""
+"""The exchange's phases, in order. The paper's phase 1 (hold, tips 3-4 approach and slide),
+then the handover (beyond the paper)."""
 
 
 def build_schedule(sc: ExchangeSystem, *, handover: bool = True) -> PhaseSchedule:

@@ -26,6 +26,7 @@ EXCHANGE_FILE = Path(__file__).resolve().parent.parent / "exchange.toml"
 """The shipped parameter file."""
 
 
+#: The schema of the parameter file ``problems/exchange.toml``, validated on load.
 SCHEMA = Table(
     {
         "scenario": SCENARIO,

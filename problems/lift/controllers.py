@@ -45,8 +45,10 @@ class LiftAndTurn:
     and acceleration at both ends), an :class:`~hqp_dex.control.schedule.ObjectTrajectory`.
 
     Args:
-        p0: Initial position [m] ``(2,)``. phi0: Initial angle [rad].
-        lift: Translation [m] ``(2,)``. rotation: Rotation [rad].
+        p0: Initial position [m] ``(2,)``.
+        phi0: Initial angle [rad].
+        lift: Translation [m] ``(2,)``.
+        rotation: Rotation [rad].
         start, end: The motion's time span [s].
     """
 

@@ -24,6 +24,7 @@ LIFT_FILE = Path(__file__).resolve().parent.parent / "lift.toml"
 """The shipped parameter file."""
 
 
+#: The schema of the parameter file ``problems/lift.toml``, validated on load.
 SCHEMA = Table(
     {
         "scenario": SCENARIO,
