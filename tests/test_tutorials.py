@@ -62,4 +62,4 @@ def test_runner_reports_a_failing_command_and_writes_captioned_files(tmp_path: P
     done = _run(page, tmp_path)
     assert (tmp_path / "hello.txt").read_text() == "hi\n"
     assert done.returncode == 1
-    assert "'false' exited with status 1" in done.stderr
+    assert "cmd.md:9: false exited with status 1" in done.stderr

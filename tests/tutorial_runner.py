@@ -74,14 +74,15 @@ def run_page(page: Path) -> int:
             elif language == "python":
                 exec(compile(body, where, "exec"), namespace)
             elif language == "console":
-                for command in body.splitlines():
+                for i, command in enumerate(body.splitlines()):
                     if not command.startswith("$ "):
                         continue
-                    print(f"{where}: {command}", flush=True)
+                    at = f"{page.name}:{line + 1 + i}"  # the command's own line
+                    print(f"{at}: {command}", flush=True)
                     done = subprocess.run(command[2:], shell=True, check=False)
                     if done.returncode != 0:
                         print(
-                            f"{where}: {shlex.quote(command[2:])} exited with status "
+                            f"{at}: {shlex.quote(command[2:])} exited with status "
                             f"{done.returncode}",
                             file=sys.stderr,
                         )
