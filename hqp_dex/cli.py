@@ -120,9 +120,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--backend",
         default=None,
-        help="how the plant's steps are evaluated: c (generated C, compiled once into a "
+        help="how the loop's fused parts (the plant's step, the second stage, the closure and "
+        "the tasks of the first stage) are evaluated: c (generated C, compiled once into a "
         "cache), vm (CasADi's virtual machine) or python (the Pinocchio reference); default c "
-        "where a C compiler is found, else vm",
+        "where a C compiler is found, else vm (the spatial plant of a 3D scenario has no fused "
+        "step and always runs on python)",
     )
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     r.add_argument("--no-figures", action="store_true", help="do not write the PNG figures")

@@ -9,7 +9,7 @@
   output is within the tolerance (1e-12, relative to ``max(1, |value|)``), printing the largest
   deviation; ``--bench`` times every function in C;
 - ``README.md``: every function's inputs and outputs (names, shapes, units, sparsity) and how
-  to link and call it from a 1 kHz loop.
+  to link and call it from a control loop.
 
 ``make -C DIR check`` builds and runs the check (``make -C DIR bench`` the benchmark).
 """
@@ -145,7 +145,7 @@ def _readme(
         f"{CHECK_TOLERANCE:g} of it (relative to max(1, |value|)) and prints the largest "
         "deviation.",
         "",
-        "## Calling a function from a 1 kHz loop",
+        "## Calling a function from a control loop",
         "",
         "Every function `F` follows CasADi's generated-code interface. Allocate its work "
         "arrays once, before the loop, and check out one memory per thread:",
@@ -156,7 +156,8 @@ def _readme(
         "casadi_int sz_arg, sz_res, sz_iw, sz_w;",
         "F_work(&sz_arg, &sz_res, &sz_iw, &sz_w);          /* sizes, once */",
         "const casadi_real *arg[sz_arg]; casadi_real *res[sz_res];",
-        "casadi_int iw[sz_iw]; casadi_real w[sz_w];          /* or static/heap buffers */",
+        "/* or static/heap buffers; at least one element: a size may be 0 */",
+        "casadi_int iw[sz_iw > 0 ? sz_iw : 1]; casadi_real w[sz_w > 0 ? sz_w : 1];",
         "F_incref();",
         "int mem = F_checkout();                             /* one per thread */",
         "for (;;) {                                          /* every tick */",
@@ -174,7 +175,10 @@ def _readme(
         "the same function at once if each has its own `iw`/`w` and its own `mem` from "
         "`F_checkout` (release it with `F_release`).",
         "- **Layout**: matrices are dense and column-major (`casadi_real` is `double`).",
-        "- **Linking**: `cc -O2 my_loop.c -L. -l" + prefix + " -lm` (or the static archive).",
+        "- **Linking**: with the static archive, `cc -O2 my_loop.c lib" + prefix + ".a -lm`; "
+        "with the shared library, `cc -O2 my_loop.c -L. -l" + prefix + " -lm "
+        "-Wl,-rpath,'$ORIGIN'` (without an rpath or `LD_LIBRARY_PATH` the program does not "
+        "find it at run time).",
         "",
         "## Functions",
         "",
