@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -364,6 +365,31 @@ def _private_bases_as_literals(app: Any, name: str, obj: Any, options: Any, base
             bases[i] = f"``{base.__module__}.{base.__qualname__}``"
 
 
+# --- named tuples: their fields are documented once, in the class's Attributes ---------------
+_FIELD_ALIAS = re.compile(r"Alias for field number \d+")
+_NEW_INSTANCE = re.compile(r"Create new instance of \w+\(.*\)")
+
+
+def _skip_field_aliases(
+    app: Any, what: str, name: str, obj: Any, skip: bool, options: Any
+) -> bool | None:
+    """Skip a named tuple's field whose only docstring is Python's "Alias for field number N"
+    (the class's ``Attributes:`` section documents it, with its shape and unit)."""
+    doc = getattr(obj, "__doc__", None)
+    if isinstance(doc, str) and _FIELD_ALIAS.fullmatch(doc.strip()):
+        return True
+    return None
+
+
+def _drop_generated_new_docstring(
+    app: Any, what: str, name: str, obj: Any, options: Any, lines: list[str]
+) -> None:
+    """Drop the "Create new instance of X(...)" line that ``autoclass_content = "both"`` takes
+    from a named tuple's generated ``__new__``."""
+    if what == "class":
+        lines[:] = [line for line in lines if not _NEW_INSTANCE.fullmatch(line.strip())]
+
+
 def setup(app: Any) -> dict[str, Any]:
     # off only for a partial build (tests/test_docs.py builds single pages with this conf)
     app.add_config_value("hqp_dex_api_coverage", True, "env", bool)
@@ -371,4 +397,6 @@ def setup(app: Any) -> dict[str, Any]:
     app.connect("missing-reference", _resolve_reexport)
     app.connect("missing-reference", _type_variable_as_text)
     app.connect("autodoc-process-bases", _private_bases_as_literals)
+    app.connect("autodoc-skip-member", _skip_field_aliases)
+    app.connect("autodoc-process-docstring", _drop_generated_new_docstring)
     return {"parallel_read_safe": True}
