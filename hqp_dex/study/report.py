@@ -313,7 +313,8 @@ class StudyReport:
             ax.set_xlabel(label, fontsize=8)
             ax.tick_params(labelsize=7)
         axes[0].set_ylabel("runs")
-        axes[0].legend(fontsize=7)
+        if axes[0].get_legend_handles_labels()[0]:  # no finite value at all: nothing drawn
+            axes[0].legend(fontsize=7)
         fig.tight_layout()
         names.append("study_distributions.png")
         fig.savefig(folder / names[-1], dpi=110)
