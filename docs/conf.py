@@ -219,21 +219,15 @@ def canonical_name(target: str) -> str | None:
 
     ``hqp_dex.hqp.HierarchicalSolver.solve`` -> ``hqp_dex.hqp.solver.HierarchicalSolver.solve``:
     the longest importable module prefix of ``target`` is imported, the rest is looked up as
-    attributes, and the last class or function on the way is renamed after its ``__module__``
+    attributes, and the first class or function on the way is renamed after its ``__module__``
     and ``__qualname__``.
     """
     parts = target.split(".")
-    if parts[0] != "hqp_dex":
+    found = _import_longest(parts)
+    if found is None:
         return None
-    for cut in range(len(parts), 0, -1):
-        try:
-            obj: Any = importlib.import_module(".".join(parts[:cut]))
-        except ImportError:
-            continue
-        break
-    else:
-        return None
-    base, rest = ".".join(parts[:cut]), parts[cut:]
+    obj, cut = found
+    rest = parts[cut:]
     for i, attr in enumerate(rest):
         try:
             obj = getattr(obj, attr)
@@ -246,8 +240,7 @@ def canonical_name(target: str) -> str | None:
             and isinstance(qualname, str)
             and module_name.startswith("hqp_dex")
         ):
-            base, rest = f"{module_name}.{qualname}", rest[i + 1 :]
-            return ".".join([base, *rest])
+            return ".".join([f"{module_name}.{qualname}", *rest[i + 1 :]])
     return None
 
 
@@ -303,22 +296,31 @@ def _resolve_reexport(app: Any, env: Any, node: Any, contnode: Any) -> Any:
 
 
 # --- names autodoc writes that have no entry of their own ------------------------------------
+def _import_longest(parts: list[str]) -> tuple[Any, int] | None:
+    """The module of the longest importable prefix of the dotted name ``parts`` of hqp_dex and
+    the prefix's length, or None."""
+    if parts[0] != "hqp_dex":
+        return None
+    for cut in range(len(parts), 0, -1):
+        try:
+            return importlib.import_module(".".join(parts[:cut])), cut
+        except ImportError:
+            continue
+    return None
+
+
 def _lookup(target: str) -> tuple[bool, Any]:
     """``(True, object)`` for an importable dotted name of hqp_dex, ``(False, None)`` otherwise."""
     parts = target.split(".")
-    if parts[0] != "hqp_dex":
+    found = _import_longest(parts)
+    if found is None:
         return False, None
-    for cut in range(len(parts), 0, -1):
-        try:
-            obj: Any = importlib.import_module(".".join(parts[:cut]))
-        except ImportError:
-            continue
-        for attr in parts[cut:]:
-            if not hasattr(obj, attr):
-                return False, None
-            obj = getattr(obj, attr)
-        return True, obj
-    return False, None
+    obj, cut = found
+    for attr in parts[cut:]:
+        if not hasattr(obj, attr):
+            return False, None
+        obj = getattr(obj, attr)
+    return True, obj
 
 
 def _is_type_variable_or_alias(obj: Any) -> bool:

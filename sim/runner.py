@@ -26,7 +26,7 @@ from hqp_dex.sim.record import RunRecord, pose_row
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Controller", "LoopPlant", "RunSettings", "run_closed_loop"]
+__all__ = ["Controller", "LoopPlant", "RunSettings", "ScenarioPlant", "run_closed_loop"]
 
 
 class ContactReadings(Protocol):
@@ -62,6 +62,18 @@ class LoopPlant(Protocol):
     def measure_normal_forces(self) -> FloatArray: ...
 
     def step(self, tau: FloatArray, dt: float) -> None: ...
+
+
+class ScenarioPlant(LoopPlant, Protocol):
+    """What a scenario's :meth:`~hqp_dex.scenario.base.Scenario.build_plant` returns: a
+    :class:`LoopPlant` whose steps can switch backend (``use_backend``; a plant without a
+    fused step stays on ``"python"``) and that counts the steps its fused backend left to
+    the Python path."""
+
+    backend: str
+    fallback_steps: int
+
+    def use_backend(self, backend: str) -> None: ...
 
 
 class Controller(Protocol):

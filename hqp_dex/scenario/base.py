@@ -20,8 +20,8 @@ from hqp_dex.scenario.schema import ScenarioData, Table
 
 if TYPE_CHECKING:  # the plant and the controller are built by the scenarios, not here
     from hqp_dex.control.two_stage import TwoStageController
-    from hqp_dex.sim.plant import Plant
     from hqp_dex.sim.record import RunRecord
+    from hqp_dex.sim.runner import ScenarioPlant
 
 __all__ = ["ControllerChoice", "Scenario", "Verdict"]
 
@@ -127,7 +127,7 @@ class Scenario(ABC):
         """The controllers the scenario offers, by name."""
 
     @abstractmethod
-    def build_plant(self, *, seed: int | None = None) -> Plant:
+    def build_plant(self, *, seed: int | None = None) -> ScenarioPlant:
         """The plant, reset to the initial state (``seed``: the sensor noise's)."""
 
     # ------------------------------------------------------------------ results

@@ -24,11 +24,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hqp_dex.constraints import ChartDomains, FingerCollision, JointLimits, Limit, VelocityLimits
 from hqp_dex.contact import ContactType, ExtendedFinger, GraspState, GraspSystem, SoftPad
 from hqp_dex.control.force_planner import plan_holding_forces
 from hqp_dex.control.force_position import ForcePositionGains
+from hqp_dex.control.resolver import Resolver
+from hqp_dex.control.schedule import ObjectTrajectory, PhaseSchedule
 from hqp_dex.control.supervisor import SupervisorConfig
-from hqp_dex.control.two_stage import ControllerConfig
+from hqp_dex.control.two_stage import ControllerConfig, TwoStageController
 from hqp_dex.exceptions import HqpDexError, ScenarioError
 from hqp_dex.robots.robot import RobotModel
 from hqp_dex.scenario.base import Scenario
@@ -44,6 +47,7 @@ from hqp_dex.scenario.schema import (
 from hqp_dex.sim.contact import ForceSensor, TipContact
 from hqp_dex.sim.plant import Plant, RigidObject
 from hqp_dex.sim.record import RunRecord
+from hqp_dex.sim.runner import ScenarioPlant
 from hqp_dex.surfaces import Surface
 
 FloatArray = NDArray[np.float64]
@@ -52,6 +56,8 @@ __all__ = [
     "CONTROLLER",
     "FINGERS",
     "INITIAL",
+    "LIMIT_COSTS",
+    "LIMIT_DAMPERS",
     "PADS",
     "PLANT",
     "SCENARIO",
@@ -62,7 +68,10 @@ __all__ = [
     "check_safe",
     "contact_failures",
     "controller_config",
+    "damper_gain",
     "extended_fingers",
+    "grasp_controller",
+    "grasp_limits",
     "holding_tips",
     "initial_state",
     "place_grasp",
@@ -187,6 +196,92 @@ def supervisor_config(values: dict[str, Any], period: float) -> SupervisorConfig
     )
 
 
+def _damper_field(**kwargs: Any) -> Quantity:
+    """A velocity damper's gain, in (0, 1) (1 would close the gap in one tick)."""
+    return Quantity(minimum=0.0, maximum=1.0, exclusive=True, **kwargs)
+
+
+#: The fields of the limits' cost forms (eqs. 18-19), the joint limits' ``k_j``, ``delta``
+#: (eq. 33) and weight in ``C_Sigma``, the finger collisions' ``k_ii'``, ``d_s`` [m] (eqs.
+#: 34-35) and weight. A scenario puts them in one of its tables (:func:`grasp_limits`).
+LIMIT_COSTS: dict[str, Quantity] = {
+    "joint_limit_gain": positive(),
+    "joint_limit_delta": positive(),
+    "joint_limit_weight": positive(),
+    "collision_gain": positive(),
+    "collision_distance": positive("length"),
+    "collision_weight": positive(),
+}
+
+#: The fields of the limits' rows in a hierarchy (the HQP stage's hard level), velocity bounds
+#: [rad/s], the velocity dampers' gains in (0, 1) (``limit_gain`` for the joint limits and the
+#: chart domains, ``distance_gain`` for the collisions; a constraint's own ``*_damper``
+#: instead when given), the distance within which a couple of fingertips gets a row [m], the
+#: chart domains' margin and the optional bound on a sliding contact point's rate [rad/s].
+LIMIT_DAMPERS: dict[str, Quantity] = {
+    "joint_velocity_limit": positive("angular_rate"),
+    "passive_velocity_limit": positive("angular_rate"),
+    "limit_gain": _damper_field(),
+    "distance_gain": _damper_field(),
+    "joint_limit_damper": _damper_field(default=None),
+    "collision_damper": _damper_field(default=None),
+    "domain_damper": _damper_field(default=None),
+    "collision_margin": Quantity("length", minimum=0.0),
+    "domain_margin": Quantity(minimum=0.0, default=1e-3),
+    "slide_rate_limit": positive("angular_rate", default=None),
+}
+
+
+def grasp_limits(
+    costs: dict[str, Any],
+    dampers: dict[str, Any],
+    lower: Any,
+    upper: Any,
+    finger_frames: Sequence[str],
+) -> list[Limit]:
+    """The limits of a grasp scenario, used alike by both first stages: velocity bounds,
+    joint limits (eq. 33), finger collisions (eqs. 34-35) and the chart domains.
+
+    Args:
+        costs: Values of the :data:`LIMIT_COSTS` fields.
+        dampers: Values of the :data:`LIMIT_DAMPERS` fields (the same table as ``costs`` in a
+            scenario that keeps them together).
+        lower, upper: The safe joint range [rad], scalars or ``(nq,)``.
+        finger_frames: The fingertip frames whose couples must stay ``d_s`` apart.
+    """
+    d = dampers
+    return [
+        VelocityLimits(
+            d["joint_velocity_limit"], d["passive_velocity_limit"], slide=d["slide_rate_limit"]
+        ),
+        JointLimits(
+            lower,
+            upper,
+            k_j=costs["joint_limit_gain"],
+            delta=costs["joint_limit_delta"],
+            weight=costs["joint_limit_weight"],
+            damper_gain=damper_gain(d, "joint_limit_damper", "limit_gain"),
+        ),
+        FingerCollision(
+            finger_frames,
+            d_s=costs["collision_distance"],
+            k=costs["collision_gain"],
+            weight=costs["collision_weight"],
+            damper_gain=damper_gain(d, "collision_damper", "distance_gain"),
+            margin=d["collision_margin"],
+        ),
+        ChartDomains(
+            damper_gain=damper_gain(d, "domain_damper", "limit_gain"), margin=d["domain_margin"]
+        ),
+    ]
+
+
+def damper_gain(values: dict[str, Any], key: str, shared: str) -> float:
+    """A constraint's own damper gain, or the shared one it defaults to."""
+    own = values[key]
+    return float(values[shared] if own is None else own)
+
+
 @dataclass
 class GraspScene:
     """A built grasp scenario: what its parameters describe.
@@ -206,7 +301,8 @@ class GraspScene:
             the planned forces, the others at the approach distance.
         initial_forces: Normal forces of the initial configuration [N], ``(N,)`` (planned for
             the holding tips, nominal for the others).
-        object_mass, object_inertia: [kg], [kg m^2].
+        object_mass, object_inertia: [kg], [kg m^2]: a scalar in the plane, about the
+            centre in the object frame ``(3, 3)`` in space.
         gravity: [m/s^2], ``(d,)``.
     """
 
@@ -224,7 +320,7 @@ class GraspScene:
     initial: GraspState
     initial_forces: FloatArray
     object_mass: float
-    object_inertia: float
+    object_inertia: float | FloatArray
     gravity: FloatArray
 
 
@@ -243,7 +339,7 @@ class GraspScenario(GraspScene, Scenario):
     def seed(self) -> int:
         return int(self.data.values["plant"]["seed"])
 
-    def build_plant(self, *, seed: int | None = None) -> Plant:
+    def build_plant(self, *, seed: int | None = None) -> ScenarioPlant:
         return build_plant(self, seed=seed)
 
 
@@ -424,6 +520,42 @@ def controller_config(values: dict[str, Any], src: str = "") -> ControllerConfig
     return ControllerConfig(**top, gains=ForcePositionGains(**gains))
 
 
+def grasp_controller(
+    scene: GraspScene,
+    config: ControllerConfig,
+    resolver: Resolver | None,
+    schedule: PhaseSchedule | None = None,
+    trajectory: ObjectTrajectory | None = None,
+) -> TwoStageController:
+    """The two-stage controller of a scene (its robot, fingers, holding tips, object and
+    nominal forces; the approach towards the grasp's contact points), reset to the scene's
+    initial state.
+
+    Args:
+        scene: The scene.
+        config: The controller's parameters (:func:`controller_config`).
+        resolver: The first stage's secondary tasks and limits (the supervisor or the HQP
+            stage); ``None`` for eq. (15) alone.
+        schedule: The phases (default: hold throughout).
+        trajectory: The desired object motion (default: the object held still).
+    """
+    ctrl = TwoStageController(
+        scene.robot,
+        scene.fingers,
+        holding=scene.holding,
+        object_mass=scene.object_mass,
+        gravity=scene.gravity,
+        nominal_forces=scene.desired_forces,
+        approach_xi=scene.grasp.eta[:, : scene.robot.space.dim_xi],
+        config=config,
+        resolver=resolver,
+        schedule=schedule,
+        trajectory=trajectory,
+    )
+    ctrl.reset(scene.initial, scene.object_position, scene.object_rotation, scene.initial_forces)
+    return ctrl
+
+
 def build_plant(scene: GraspScene, *, seed: int | None = None) -> Plant:
     """The plant of a scene (``[plant]``: friction per tip, sensors, seed), reset to its
     initial state."""
@@ -440,7 +572,7 @@ def build_plant(scene: GraspScene, *, seed: int | None = None) -> Plant:
     ]
     plant = Plant(
         scene.robot,
-        RigidObject(scene.surface, scene.object_mass, scene.object_inertia),
+        RigidObject(scene.surface, scene.object_mass, float(scene.object_inertia)),
         tips,
         sensor=ForceSensor(
             noise_std=p["sensor_noise"], bias=p["sensor_bias"], delay=int(p["sensor_delay"])

@@ -18,7 +18,7 @@ from hqp_dex.sim.record import RunRecord
 
 if TYPE_CHECKING:
     from hqp_dex.control.two_stage import TwoStageController
-    from hqp_dex.sim.plant import Plant
+    from hqp_dex.sim.runner import ScenarioPlant
 
 __all__ = ["run_scenario"]
 
@@ -33,7 +33,7 @@ def run_scenario(
     progress: bool = True,
     figures: bool = True,
     prepare: Callable[[TwoStageController], None] | None = None,
-    plant: Plant | None = None,
+    plant: ScenarioPlant | None = None,
     backend: str | None = None,
 ) -> RunRecord:
     """Simulate ``scenario`` with ``controller`` and (optionally) write its outputs.

@@ -106,6 +106,10 @@ class Table:
     doc: str = ""
     optional: bool = False
 
+    def __repr__(self) -> str:
+        """The keys, not every field's spec (a scenario's schema has a hundred)."""
+        return f"Table({', '.join(self.fields)})"
+
 
 @dataclass(frozen=True)
 class TableList:

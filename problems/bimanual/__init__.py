@@ -28,7 +28,8 @@ from hqp_dex.problems.bimanual.controllers import (
     build_plant,
 )
 from hqp_dex.problems.bimanual.schema import BIMANUAL_FILE, SCHEMA
-from hqp_dex.scenario import ControllerChoice, Scenario, ScenarioData, Table, Verdict
+from hqp_dex.scenario import ControllerChoice, ScenarioData, Table, Verdict
+from hqp_dex.scenario.grasp import GraspScenario
 from hqp_dex.sim.plant3d import SpatialPlant
 from hqp_dex.sim.record import RunRecord
 
@@ -36,9 +37,9 @@ __all__ = ["BIMANUAL_FILE", "PHASES", "SCHEMA", "BimanualScenario", "BimanualSys
 
 
 @dataclass
-class BimanualScenario(BimanualSystem, Scenario):
-    """The 3D handover as a :class:`~hqp_dex.scenario.Scenario` (registered as
-    ``bimanual``)."""
+class BimanualScenario(BimanualSystem, GraspScenario):
+    """The 3D handover as a :class:`~hqp_dex.scenario.grasp.GraspScenario` (registered as
+    ``bimanual``), with the spatial plant."""
 
     name: ClassVar[str] = "bimanual"
     title: ClassVar[str] = (
@@ -52,14 +53,6 @@ class BimanualScenario(BimanualSystem, Scenario):
     @classmethod
     def from_data(cls, data: ScenarioData) -> BimanualScenario:
         return build_bimanual(data, cls)
-
-    @property
-    def step(self) -> float:
-        return float(self.data.values["simulation"]["step"])
-
-    @property
-    def seed(self) -> int:
-        return int(self.data.values["plant"]["seed"])
 
     def controllers(self) -> Mapping[str, ControllerChoice]:
         T = float(self.data.values["simulation"]["duration"])
@@ -77,7 +70,7 @@ class BimanualScenario(BimanualSystem, Scenario):
             ),
         }
 
-    def build_plant(self, *, seed: int | None = None) -> SpatialPlant:  # type: ignore[override]
+    def build_plant(self, *, seed: int | None = None) -> SpatialPlant:
         return build_plant(self, seed=seed)
 
     def derived_channels(self, record: RunRecord) -> dict[str, Any]:

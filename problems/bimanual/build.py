@@ -17,6 +17,7 @@ from hqp_dex.control.force_planner import plan_holding_forces_spatial
 from hqp_dex.exceptions import HqpDexError, ScenarioError
 from hqp_dex.robots import RobotModel, build_dual_arm_hands
 from hqp_dex.scenario import ScenarioData
+from hqp_dex.scenario.grasp import GraspScene
 from hqp_dex.spaces import rotation_matrix
 from hqp_dex.surfaces import UnevenSuperquadric
 
@@ -26,8 +27,9 @@ __all__ = ["BimanualSystem", "build_bimanual"]
 
 
 @dataclass
-class BimanualSystem:
-    """The built handover.
+class BimanualSystem(GraspScene):
+    """The built handover: a :class:`~hqp_dex.scenario.grasp.GraspScene` whose object is
+    spatial (an uneven superquadric, its inertia a ``(3, 3)`` matrix).
 
     Attributes:
         data: The validated parameters (SI values and provenance).
@@ -48,22 +50,8 @@ class BimanualSystem:
         gravity: [m/s^2], ``(3,)``.
     """
 
-    data: ScenarioData
-    robot: RobotModel
     surface: UnevenSuperquadric
-    pad: SoftPad
-    fingers: tuple[ExtendedFinger, ...]
-    system: GraspSystem
-    object_position: FloatArray
-    object_rotation: FloatArray
-    grasp: GraspState
-    desired_forces: FloatArray
-    holding: tuple[int, ...]
-    initial: GraspState
-    initial_forces: FloatArray
-    object_mass: float
     object_inertia: FloatArray
-    gravity: FloatArray
 
 
 S = TypeVar("S", bound=BimanualSystem)

@@ -10,11 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hqp_dex.constraints import (
-    ChartDomains,
-    FingerCollision,
-    JointLimits,
     Limit,
-    VelocityLimits,
 )
 from hqp_dex.contact import ExtendedFinger
 from hqp_dex.control import TwoStageController
@@ -24,7 +20,12 @@ from hqp_dex.control.schedule import Phase, PhaseKind, PhaseSchedule
 from hqp_dex.control.supervisor import Supervisor
 from hqp_dex.exceptions import UnknownNameError
 from hqp_dex.problems.bimanual.build import BimanualSystem
-from hqp_dex.scenario.grasp import controller_config, supervisor_config
+from hqp_dex.scenario.grasp import (
+    controller_config,
+    grasp_controller,
+    grasp_limits,
+    supervisor_config,
+)
 from hqp_dex.sim.contact import ForceSensor
 from hqp_dex.sim.plant3d import SpatialObject, SpatialPlant, SpatialTip
 from hqp_dex.spaces import rotation_matrix
@@ -116,7 +117,7 @@ def build_tasks(sc: BimanualSystem) -> list[Task]:
             p,
             (axes[0], axes[1], axes[2]),  # type: ignore[arg-type]
             gain=v["palm_gain"],
-            damper_gain=h["distance_damper"],
+            damper_gain=h["distance_gain"],
             margin=h["palm_margin"],
         )
         for p in sc.robot.palm_frames
@@ -140,30 +141,11 @@ def safe_joint_ranges(sc: BimanualSystem) -> tuple[FloatArray, FloatArray]:
 
 def build_limits(sc: BimanualSystem) -> list[Limit]:
     """Velocity bounds (HQP), joint limits (eq. 33), fingertip collisions of all six tips
-    (eqs. 34-35) and the chart domains (HQP)."""
-    v = sc.data.values["tasks"]
-    h = sc.data.values["hqp"]
+    (eqs. 34-35) and the chart domains (HQP): :func:`~hqp_dex.scenario.grasp.grasp_limits`,
+    their costs' parameters in ``[tasks]``, their dampers' in ``[hqp]``."""
     lo, hi = safe_joint_ranges(sc)
-    return [
-        VelocityLimits(h["joint_velocity_limit"], h["passive_velocity_limit"]),
-        JointLimits(
-            lo,
-            hi,
-            k_j=v["joint_limit_gain"],
-            delta=v["joint_limit_delta"],
-            weight=v["joint_limit_weight"],
-            damper_gain=h["limit_damper"],
-        ),
-        FingerCollision(
-            sc.robot.finger_frames,
-            d_s=v["collision_distance"],
-            k=v["collision_gain"],
-            weight=v["collision_weight"],
-            damper_gain=h["distance_damper"],
-            margin=h["collision_margin"],
-        ),
-        ChartDomains(damper_gain=h["limit_damper"], margin=h["domain_margin"]),
-    ]
+    v = sc.data.values
+    return grasp_limits(v["tasks"], v["hqp"], lo, hi, sc.robot.finger_frames)
 
 
 def build_supervisor(sc: BimanualSystem) -> Supervisor:
@@ -237,21 +219,13 @@ def build_controller(sc: BimanualSystem, resolver: str = "projection") -> TwoSta
         res = build_hqp_stage(sc)
     else:
         raise UnknownNameError("resolver", resolver, ("projection", "hqp"))
-    ctrl = TwoStageController(
-        sc.robot,
-        sc.fingers,
-        holding=sc.holding,
-        object_mass=sc.object_mass,
-        gravity=sc.gravity,
-        nominal_forces=sc.desired_forces,
-        approach_xi=sc.grasp.eta[:, : sc.robot.space.dim_xi],
-        config=controller_config(sc.data.values["controller"], sc.data.source),
-        trajectory=CarryTrajectory(sc),
-        resolver=res,
+    return grasp_controller(
+        sc,
+        controller_config(sc.data.values["controller"], sc.data.source),
+        res,
         schedule=build_schedule(sc),
+        trajectory=CarryTrajectory(sc),
     )
-    ctrl.reset(sc.initial, sc.object_position, sc.object_rotation, sc.initial_forces)
-    return ctrl
 
 
 def build_plant(sc: BimanualSystem, *, seed: int | None = None) -> SpatialPlant:

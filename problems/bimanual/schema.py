@@ -8,14 +8,20 @@ from pathlib import Path
 
 from hqp_dex.control.hqp_stage import TRANSITIONS
 from hqp_dex.scenario import Choice, Quantity, Table, Text
-from hqp_dex.scenario.grasp import CONTROLLER, FINGERS, PADS, SUPERVISOR, positive
+from hqp_dex.scenario.grasp import (
+    CONTROLLER,
+    FINGERS,
+    LIMIT_COSTS,
+    LIMIT_DAMPERS,
+    PADS,
+    SUPERVISOR,
+    positive,
+)
 
 __all__ = ["BIMANUAL_FILE", "SCHEMA"]
 
 BIMANUAL_FILE = Path(__file__).resolve().parent.parent / "bimanual.toml"
 """The shipped parameter file."""
-
-_unit = Quantity(minimum=0.0, maximum=1.0, exclusive=True)
 
 #: The schema of the parameter file ``problems/bimanual.toml``, validated on load.
 SCHEMA = Table(
@@ -99,26 +105,16 @@ SCHEMA = Table(
                 "palm_surface": positive("length", shape=(3,)),
                 "safe_joint_range": Quantity("angle", shape=(2,)),
                 "mechanical_margin": Quantity("angle", minimum=0.0, default=0.0),
-                "joint_limit_gain": positive(),
-                "joint_limit_delta": positive(),
-                "joint_limit_weight": positive(),
-                "collision_gain": positive(),
-                "collision_distance": positive("length"),
-                "collision_weight": positive(),
+                **LIMIT_COSTS,
             }
         ),
         "supervisor": SUPERVISOR,
         "hqp": Table(
             {
-                "joint_velocity_limit": positive("angular_rate"),
-                "passive_velocity_limit": positive("angular_rate"),
-                "limit_damper": _unit,
-                "distance_damper": _unit,
-                "collision_margin": Quantity("length", minimum=0.0),
+                **LIMIT_DAMPERS,
                 "manipulability_margin": Quantity(minimum=0.0),
                 "manipulability_damping": Quantity(minimum=0.0, default=0.0),
                 "palm_margin": Quantity(minimum=0.0),
-                "domain_margin": Quantity(minimum=0.0),
                 "transition": Choice(TRANSITIONS),
                 "solver": Text(default="daqp"),
                 "strategy": Choice(("auto", "cascade", "qp"), default="auto"),

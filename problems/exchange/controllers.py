@@ -7,11 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from hqp_dex.constraints import (
-    ChartDomains,
-    FingerCollision,
-    JointLimits,
     Limit,
-    VelocityLimits,
     WeightedCostSum,
 )
 from hqp_dex.contact import ExtendedFinger
@@ -28,7 +24,7 @@ from hqp_dex.problems.exchange.build import (
 )
 from hqp_dex.scenario.grasp import build_plant as _build_plant
 from hqp_dex.scenario.grasp import controller_config as _controller_config
-from hqp_dex.scenario.grasp import supervisor_config
+from hqp_dex.scenario.grasp import damper_gain, grasp_controller, grasp_limits, supervisor_config
 from hqp_dex.sim.plant import Plant
 from hqp_dex.tasks import (
     FrictionlessForceResidual,
@@ -86,7 +82,7 @@ def build_tasks(sc: ExchangeSystem) -> list[Task]:
             p,
             axes,
             gain=v["palm_gain"],
-            damper_gain=_damper(h, "palm_damper", "distance_gain"),
+            damper_gain=damper_gain(h, "palm_damper", "distance_gain"),
             margin=h["palm_margin"],
         )
         for p in sc.robot.palm_frames
@@ -95,42 +91,11 @@ def build_tasks(sc: ExchangeSystem) -> list[Task]:
 
 
 def build_limits(sc: ExchangeSystem) -> list[Limit]:
-    """The limits of the scenario: velocity bounds (``[hqp]``), joint limits (eq. 33) and
-    finger collisions (eqs. 34-35) with their costs' weights (``[tasks]``) and their dampers'
-    parameters (``[hqp]``), the chart domains."""
-    v = sc.data.values["tasks"]
-    h = sc.data.values["hqp"]
+    """The limits of the scenario (:func:`~hqp_dex.scenario.grasp.grasp_limits`): their costs'
+    parameters in ``[tasks]``, their dampers' in ``[hqp]``."""
     lo, hi = safe_joint_ranges(sc.data, sc.robot)
-    return [
-        VelocityLimits(
-            h["joint_velocity_limit"], h["passive_velocity_limit"], slide=h["slide_rate_limit"]
-        ),
-        JointLimits(
-            lo,
-            hi,
-            k_j=v["joint_limit_gain"],
-            delta=v["joint_limit_delta"],
-            weight=v["joint_limit_weight"],
-            damper_gain=_damper(h, "joint_limit_damper", "limit_gain"),
-        ),
-        FingerCollision(
-            sc.robot.finger_frames,
-            d_s=v["collision_distance"],
-            k=v["collision_gain"],
-            weight=v["collision_weight"],
-            damper_gain=_damper(h, "collision_damper", "distance_gain"),
-            margin=h["collision_margin"],
-        ),
-        ChartDomains(
-            damper_gain=_damper(h, "domain_damper", "limit_gain"), margin=h["domain_margin"]
-        ),
-    ]
-
-
-def _damper(h: dict[str, float], key: str, default: str) -> float:
-    """A constraint's own damper gain of ``[hqp]``, or the shared one it defaults to."""
-    v = h[key]
-    return float(h[default] if v is None else v)
+    v = sc.data.values
+    return grasp_limits(v["tasks"], v["hqp"], lo, hi, sc.robot.finger_frames)
 
 
 def build_cost(sc: ExchangeSystem) -> WeightedCostSum:
@@ -225,20 +190,9 @@ def build_controller(
             sup = build_hqp_stage(sc, transition="rho")
         else:
             raise UnknownNameError("resolver", resolver, ("projection", "hqp", "hqp-rho"))
-    ctrl = TwoStageController(
-        sc.robot,
-        sc.fingers,
-        holding=sc.holding,
-        object_mass=sc.object_mass,
-        gravity=sc.gravity,
-        nominal_forces=sc.desired_forces,
-        approach_xi=sc.grasp.eta[:, : sc.robot.space.dim_xi],
-        config=controller_config(sc),
-        resolver=sup,
-        schedule=build_schedule(sc, handover=handover),
+    return grasp_controller(
+        sc, controller_config(sc), sup, schedule=build_schedule(sc, handover=handover)
     )
-    ctrl.reset(sc.initial, sc.object_position, sc.object_rotation, sc.initial_forces)
-    return ctrl
 
 
 def run_duration(sc: ExchangeSystem, *, handover: bool = True) -> float:

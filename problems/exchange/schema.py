@@ -13,6 +13,8 @@ from hqp_dex.scenario.grasp import (
     CONTROLLER,
     FINGERS,
     INITIAL,
+    LIMIT_COSTS,
+    LIMIT_DAMPERS,
     PADS,
     PLANT,
     SCENARIO,
@@ -95,10 +97,6 @@ SCHEMA = Table(
                 "manipulability_thresholds": positive(
                     shape=(None,), default=None, doc="w_bar per finger, instead of the common one"
                 ),
-                "joint_limit_gain": positive(),
-                "joint_limit_delta": positive(),
-                "collision_gain": positive(),
-                "collision_distance": positive("length"),
                 "force_residual_gain": positive("rate"),
                 "moment_residual_gain": positive("rate"),
                 "equilibrium_max_rate": positive("angular_rate"),
@@ -106,33 +104,18 @@ SCHEMA = Table(
                 "manipulability_max_rate": positive("angular_rate", default=None),
                 "palm_gain": positive("rate"),
                 "palm_surface": positive("length", shape=(2,)),
-                "joint_limit_weight": positive(),
-                "collision_weight": positive(),
+                **LIMIT_COSTS,
             }
         ),
         "supervisor": SUPERVISOR,
         "hqp": Table(
             {
-                "joint_velocity_limit": positive("angular_rate"),
-                "passive_velocity_limit": positive("angular_rate"),
-                "limit_gain": Quantity(minimum=0.0, maximum=1.0, exclusive=True),
-                "distance_gain": Quantity(minimum=0.0, maximum=1.0, exclusive=True),
-                "collision_margin": Quantity("length", minimum=0.0),
+                **LIMIT_DAMPERS,
                 "manipulability_margin": Quantity(minimum=0.0),
                 "manipulability_damping": Quantity(minimum=0.0, default=0.0),
                 "palm_margin": Quantity(minimum=0.0, default=0.5),
-                # per constraint, the damper gains (default: limit_gain for the joint limits
-                # and chart domains, distance_gain for the collisions and the palm surface)
-                "joint_limit_damper": Quantity(
-                    minimum=0.0, maximum=1.0, exclusive=True, default=None
-                ),
-                "collision_damper": Quantity(
-                    minimum=0.0, maximum=1.0, exclusive=True, default=None
-                ),
+                # the palm surface's damper gain (default: distance_gain)
                 "palm_damper": Quantity(minimum=0.0, maximum=1.0, exclusive=True, default=None),
-                "domain_damper": Quantity(minimum=0.0, maximum=1.0, exclusive=True, default=None),
-                "domain_margin": Quantity(minimum=0.0, default=1e-3),
-                "slide_rate_limit": positive("angular_rate", default=None),
                 "transition": Choice(TRANSITIONS),
                 "solver": Text(default="proxsuite"),
                 "strategy": Choice(("auto", "cascade", "qp"), default="auto"),

@@ -9,7 +9,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from hqp_dex.constraints import ChartDomains, FingerCollision, JointLimits, Limit, VelocityLimits
+from hqp_dex.constraints import Limit
 from hqp_dex.control import TwoStageController
 from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
 from hqp_dex.control.resolver import Resolver
@@ -18,7 +18,12 @@ from hqp_dex.control.supervisor import Supervisor
 from hqp_dex.exceptions import UnknownNameError
 from hqp_dex.problems.lift.build import LiftSystem
 from hqp_dex.problems.lift.tasks import SlideTo
-from hqp_dex.scenario.grasp import controller_config, supervisor_config
+from hqp_dex.scenario.grasp import (
+    controller_config,
+    grasp_controller,
+    grasp_limits,
+    supervisor_config,
+)
 from hqp_dex.spaces import PLANAR
 from hqp_dex.tasks import Task
 
@@ -107,29 +112,10 @@ def build_tasks(sc: LiftSystem) -> list[Task]:
 
 def build_limits(sc: LiftSystem) -> list[Limit]:
     """Velocity bounds, the safe joint range (eq. 33), finger distances (eqs. 34-35) and the
-    chart domains (``[limits]``)."""
+    chart domains (:func:`~hqp_dex.scenario.grasp.grasp_limits` over ``[limits]``)."""
     v = sc.data.values["limits"]
     lo, hi = v["safe_joint_range"]
-    return [
-        VelocityLimits(v["joint_velocity_limit"], v["passive_velocity_limit"]),
-        JointLimits(
-            lo,
-            hi,
-            k_j=v["joint_limit_gain"],
-            delta=v["joint_limit_delta"],
-            weight=v["joint_limit_weight"],
-            damper_gain=v["limit_gain"],
-        ),
-        FingerCollision(
-            sc.robot.finger_frames,
-            d_s=v["collision_distance"],
-            k=v["collision_gain"],
-            weight=v["collision_weight"],
-            damper_gain=v["distance_gain"],
-            margin=v["collision_margin"],
-        ),
-        ChartDomains(damper_gain=v["limit_gain"], margin=v["domain_margin"]),
-    ]
+    return grasp_limits(v, v, lo, hi, sc.robot.finger_frames)
 
 
 def _resolver(sc: LiftSystem, kind: str) -> Resolver:
@@ -155,18 +141,10 @@ def build_controller(sc: LiftSystem, resolver: str = "projection") -> TwoStageCo
     """The two-stage controller with the ``resolver`` of its secondary task (``"projection"``:
     the paper's law and supervisor; ``"hqp"``: the hierarchy of QPs), reset to the initial
     state."""
-    ctrl = TwoStageController(
-        sc.robot,
-        sc.fingers,
-        holding=sc.holding,
-        object_mass=sc.object_mass,
-        gravity=sc.gravity,
-        nominal_forces=sc.desired_forces,
-        approach_xi=sc.grasp.eta[:, : sc.robot.space.dim_xi],
-        config=controller_config(sc.data.values["controller"], sc.data.source),
-        resolver=_resolver(sc, resolver),
+    return grasp_controller(
+        sc,
+        controller_config(sc.data.values["controller"], sc.data.source),
+        _resolver(sc, resolver),
         schedule=PhaseSchedule.hold(phase_name()),
         trajectory=trajectory(sc),
     )
-    ctrl.reset(sc.initial, sc.object_position, sc.object_rotation, sc.initial_forces)
-    return ctrl

@@ -11,6 +11,8 @@ from hqp_dex.scenario.grasp import (
     CONTROLLER,
     FINGERS,
     INITIAL,
+    LIMIT_COSTS,
+    LIMIT_DAMPERS,
     PADS,
     PLANT,
     SCENARIO,
@@ -83,21 +85,7 @@ SCHEMA = Table(
         "plant": PLANT,
         "controller": CONTROLLER,
         "limits": Table(
-            {
-                "safe_joint_range": Quantity("angle", shape=(2,)),
-                "joint_limit_gain": positive(),
-                "joint_limit_delta": positive(),
-                "joint_limit_weight": positive(),
-                "collision_gain": positive(),
-                "collision_distance": positive("length"),
-                "collision_weight": positive(),
-                "joint_velocity_limit": positive("angular_rate"),
-                "passive_velocity_limit": positive("angular_rate"),
-                "limit_gain": Quantity(minimum=0.0, maximum=1.0, exclusive=True),
-                "distance_gain": Quantity(minimum=0.0, maximum=1.0, exclusive=True),
-                "collision_margin": Quantity("length", minimum=0.0),
-                "domain_margin": Quantity(minimum=0.0, default=1e-3),
-            }
+            {"safe_joint_range": Quantity("angle", shape=(2,)), **LIMIT_COSTS, **LIMIT_DAMPERS}
         ),
         "supervisor": SUPERVISOR,
         "hqp": Table(
