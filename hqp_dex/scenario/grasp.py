@@ -29,7 +29,7 @@ from hqp_dex.contact import ContactType, ExtendedFinger, GraspState, GraspSystem
 from hqp_dex.control.force_planner import plan_holding_forces
 from hqp_dex.control.force_position import ForcePositionGains
 from hqp_dex.control.resolver import Resolver
-from hqp_dex.control.schedule import ObjectTrajectory, PhaseSchedule
+from hqp_dex.control.schedule import ObjectTrajectory, Phase, PhaseKind, PhaseSchedule
 from hqp_dex.control.supervisor import SupervisorConfig
 from hqp_dex.control.two_stage import ControllerConfig, TwoStageController
 from hqp_dex.exceptions import HqpDexError, ScenarioError
@@ -55,6 +55,7 @@ FloatArray = NDArray[np.float64]
 __all__ = [
     "CONTROLLER",
     "FINGERS",
+    "HANDOVER",
     "INITIAL",
     "LIMIT_COSTS",
     "LIMIT_DAMPERS",
@@ -72,6 +73,7 @@ __all__ = [
     "extended_fingers",
     "grasp_controller",
     "grasp_limits",
+    "handover_phases",
     "holding_tips",
     "initial_state",
     "place_grasp",
@@ -518,6 +520,60 @@ def controller_config(values: dict[str, Any], src: str = "") -> ControllerConfig
     if unused:  # a schema field the controller does not know: a bug, not a user error
         raise ScenarioError(f"controller.{unused[0]}", "not a controller parameter", src)
     return ControllerConfig(**top, gains=ForcePositionGains(**gains))
+
+
+#: The fields of a handover (``[handover]``): its start [s], the transfer's duration [s], the
+#: takers' final normal force [N], the givers' retreat [m] and the takers (1-based tips).
+HANDOVER: dict[str, Quantity] = {
+    "start": Quantity("time", minimum=0.0),
+    "transfer_time": positive("time"),
+    "taker_force": positive("force"),
+    "retreat_distance": Quantity("length", minimum=0.0),
+    "takers": Quantity(shape=(None,), integer=True, minimum=1),
+}
+
+
+def handover_phases(
+    scene: GraspScene, values: dict[str, Any], contact: str, names: tuple[str, str]
+) -> tuple[Phase, Phase]:
+    """The transfer and the release of a handover (the values of :data:`HANDOVER`).
+
+    The transfer starts at ``start`` once the takers are in the grasp: their contacts become
+    ``contact`` (e.g. ``"soft_finger"``) and their forces rise to ``taker_force`` while the
+    givers' fall to zero over ``transfer_time``; the release follows, the givers retreating
+    ``retreat_distance``.
+
+    Args:
+        scene: The scene whose fingers take the object.
+        values: The ``[handover]`` table's values.
+        contact: The takers' contact type during and after the transfer.
+        names: The names of the two phases.
+    """
+    takers = tuple(int(k) - 1 for k in np.asarray(values["takers"]).ravel())
+    fingers = tuple(
+        ExtendedFinger(
+            scene.fingers[i].frame, scene.surface, contact, scene.pad, name=scene.fingers[i].name
+        )
+        for i in takers
+    )
+    start, duration = float(values["start"]), float(values["transfer_time"])
+    transfer = Phase(
+        names[0],
+        PhaseKind.TRANSFER,
+        start=start,
+        requires=takers,
+        takers=takers,
+        taker_fingers=fingers,
+        duration=duration,
+        taker_force=float(values["taker_force"]),
+    )
+    release = Phase(
+        names[1],
+        PhaseKind.RELEASE,
+        start=start + duration,
+        retreat_distance=float(values["retreat_distance"]),
+    )
+    return transfer, release
 
 
 def grasp_controller(

@@ -12,7 +12,6 @@ from numpy.typing import NDArray
 from hqp_dex.constraints import (
     Limit,
 )
-from hqp_dex.contact import ExtendedFinger
 from hqp_dex.control import TwoStageController
 from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
 from hqp_dex.control.resolver import Resolver
@@ -24,6 +23,7 @@ from hqp_dex.scenario.grasp import (
     controller_config,
     grasp_controller,
     grasp_limits,
+    handover_phases,
     supervisor_config,
 )
 from hqp_dex.sim.contact import ForceSensor
@@ -170,36 +170,8 @@ def build_hqp_stage(sc: BimanualSystem) -> HQPStage:
 def build_schedule(sc: BimanualSystem) -> PhaseSchedule:
     """Hold (hand 1 carries; hand 2 joins and slides), transfer (hand 2's tips become soft
     fingers and take the load while hand 1's forces ramp to zero), release (hand 1 retreats)."""
-    h = sc.data.values["handover"]
-    takers = tuple(int(k) - 1 for k in np.asarray(h["takers"]).ravel())
-    fingers = tuple(
-        ExtendedFinger(
-            sc.fingers[i].frame, sc.surface, "soft_finger", sc.pad, name=sc.fingers[i].name
-        )
-        for i in takers
-    )
-    start = float(h["start"])
-    return PhaseSchedule(
-        (
-            Phase(PHASES[0], PhaseKind.HOLD),
-            Phase(
-                PHASES[1],
-                PhaseKind.TRANSFER,
-                start=start,
-                requires=takers,
-                takers=takers,
-                taker_fingers=fingers,
-                duration=float(h["transfer_time"]),
-                taker_force=float(h["taker_force"]),
-            ),
-            Phase(
-                PHASES[2],
-                PhaseKind.RELEASE,
-                start=start + float(h["transfer_time"]),
-                retreat_distance=float(h["retreat_distance"]),
-            ),
-        )
-    )
+    phases = handover_phases(sc, sc.data.values["handover"], "soft_finger", PHASES[1:])
+    return PhaseSchedule((Phase(PHASES[0], PhaseKind.HOLD), *phases))
 
 
 def build_controller(sc: BimanualSystem, resolver: str = "projection") -> TwoStageController:

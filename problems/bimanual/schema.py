@@ -11,6 +11,7 @@ from hqp_dex.scenario import Choice, Quantity, Table, Text
 from hqp_dex.scenario.grasp import (
     CONTROLLER,
     FINGERS,
+    HANDOVER,
     LIMIT_COSTS,
     LIMIT_DAMPERS,
     PADS,
@@ -120,15 +121,7 @@ SCHEMA = Table(
                 "strategy": Choice(("auto", "cascade", "qp"), default="auto"),
             }
         ),
-        "handover": Table(
-            {
-                "start": Quantity("time", minimum=0.0),
-                "transfer_time": positive("time"),
-                "taker_force": positive("force"),
-                "retreat_distance": Quantity("length", minimum=0.0),
-                "takers": Quantity(shape=(None,), integer=True, minimum=1),
-            }
-        ),
+        "handover": Table(HANDOVER),
         "success": Table(
             {
                 "position_error": positive("length", doc="object error bound while held"),

@@ -4,13 +4,10 @@ two-stage controller and the plant."""
 
 from __future__ import annotations
 
-import numpy as np
-
 from hqp_dex.constraints import (
     Limit,
     WeightedCostSum,
 )
-from hqp_dex.contact import ExtendedFinger
 from hqp_dex.control import ControllerConfig, TwoStageController
 from hqp_dex.control.hqp_stage import HQPStage, HQPStageConfig
 from hqp_dex.control.resolver import Resolver
@@ -24,7 +21,13 @@ from hqp_dex.problems.exchange.build import (
 )
 from hqp_dex.scenario.grasp import build_plant as _build_plant
 from hqp_dex.scenario.grasp import controller_config as _controller_config
-from hqp_dex.scenario.grasp import damper_gain, grasp_controller, grasp_limits, supervisor_config
+from hqp_dex.scenario.grasp import (
+    damper_gain,
+    grasp_controller,
+    grasp_limits,
+    handover_phases,
+    supervisor_config,
+)
 from hqp_dex.sim.plant import Plant
 from hqp_dex.tasks import (
     FrictionlessForceResidual,
@@ -135,31 +138,8 @@ def build_schedule(sc: ExchangeSystem, *, handover: bool = True) -> PhaseSchedul
     hold = Phase(PHASES[0], PhaseKind.HOLD)
     if not handover:
         return PhaseSchedule((hold,))
-    h = sc.data.values["handover"]
-    takers = tuple(int(k) - 1 for k in np.asarray(h["takers"]).ravel())
-    fingers = tuple(
-        ExtendedFinger(
-            sc.fingers[i].frame, sc.surface, "hard_friction", sc.pad, name=sc.fingers[i].name
-        )
-        for i in takers
-    )
-    transfer = Phase(
-        PHASES[1],
-        PhaseKind.TRANSFER,
-        start=float(h["start"]),
-        requires=takers,
-        takers=takers,
-        taker_fingers=fingers,
-        duration=float(h["transfer_time"]),
-        taker_force=float(h["taker_force"]),
-    )
-    release = Phase(
-        PHASES[2],
-        PhaseKind.RELEASE,
-        start=float(h["start"]) + float(h["transfer_time"]),
-        retreat_distance=float(h["retreat_distance"]),
-    )
-    return PhaseSchedule((hold, transfer, release))
+    phases = handover_phases(sc, sc.data.values["handover"], "hard_friction", PHASES[1:])
+    return PhaseSchedule((hold, *phases))
 
 
 def build_controller(

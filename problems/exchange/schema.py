@@ -12,6 +12,7 @@ from hqp_dex.scenario import Choice, Flag, Quantity, Table, TableList, Text
 from hqp_dex.scenario.grasp import (
     CONTROLLER,
     FINGERS,
+    HANDOVER,
     INITIAL,
     LIMIT_COSTS,
     LIMIT_DAMPERS,
@@ -121,16 +122,7 @@ SCHEMA = Table(
                 "strategy": Choice(("auto", "cascade", "qp"), default="auto"),
             }
         ),
-        "handover": Table(
-            {
-                "start": Quantity("time", minimum=0.0),
-                "transfer_time": positive("time"),
-                "taker_force": positive("force"),
-                "retreat_distance": Quantity("length", minimum=0.0),
-                "takers": Quantity(shape=(None,), integer=True, minimum=1),
-                "end": positive("time"),
-            }
-        ),
+        "handover": Table({**HANDOVER, "end": positive("time")}),
         "simulation": Table(
             {
                 "duration": positive("time"),
